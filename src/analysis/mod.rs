@@ -1,0 +1,3 @@
+//! Analysis of states: particle stresses now; force statistics and percolation later.
+
+pub mod stress;

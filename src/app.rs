@@ -1,0 +1,610 @@
+//! Builds a run from an input file: the one place that sets up MPI, threads and output.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::config::{self, InputError, PackingSource, Scene, StageKind, DT_STABILITY_FRACTION};
+use crate::domain::{mpi_comm::MpiComm, Comm, SimBox};
+use crate::io::h5;
+use crate::laws::{combos, linear_dashpot::LinearDashpot, NormalLaw, TangentialLaw};
+use crate::md::Md;
+use crate::particles::{generate, Particles, V3};
+use crate::walls::Walls;
+
+/// What to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Command {
+    /// Run the scene.
+    Run,
+    /// Validate and print the resolved parameters.
+    Check,
+}
+
+/// Command-line options.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Run or check.
+    pub command: Command,
+    /// Input file.
+    pub input: PathBuf,
+    /// Output directory (default `results/<stem>/`).
+    pub out: Option<PathBuf>,
+    /// Rayon threads per rank.
+    pub threads: usize,
+}
+
+/// Exit codes.
+pub mod exit {
+    /// Success.
+    pub const OK: i32 = 0;
+    /// Bad input (file, key or value).
+    pub const BAD_INPUT: i32 = 2;
+    /// The run failed (non-finite state, escaped particle).
+    pub const RUN_FAILED: i32 = 3;
+    /// An output file could not be written.
+    pub const IO: i32 = 4;
+}
+
+/// Parameters derived from the scene and the packing.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    /// Time step, s.
+    pub dt: f64,
+    /// Contact time of the lightest pair, s.
+    pub tc: f64,
+    /// Verlet skin, m.
+    pub skin: f64,
+    /// Largest wall speed, m/s.
+    pub max_wall_speed: f64,
+    /// Mean diameter, m.
+    pub mean_d: f64,
+    /// Wall servo gain.
+    pub servo_gain: f64,
+}
+
+/// Runs the command; returns the process exit code. Every rank calls it.
+pub fn run(opts: Options) -> i32 {
+    let Some(universe) = mpi::initialize() else {
+        eprintln!("granmpi: error: MPI could not be initialised");
+        return 1;
+    };
+    let world = universe.world();
+    let comm = MpiComm { world };
+    let root = comm.rank() == 0;
+    let fail = |code: i32, msg: &str| {
+        if root {
+            eprintln!("granmpi: error: {msg}");
+        }
+        code
+    };
+    if comm.size() > 1 {
+        return fail(
+            exit::BAD_INPUT,
+            &format!(
+                "this version runs on one MPI rank (started on {}); multi-rank domain decomposition is not available yet: run `mpirun -np 1 granmpi ...`",
+                comm.size()
+            ),
+        );
+    }
+    if opts.threads == 0 {
+        return fail(exit::BAD_INPUT, "--threads must be >= 1");
+    }
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads)
+        .build_global();
+    let scene = match config::load(&opts.input) {
+        Ok(s) => s,
+        Err(e) => return fail(exit::BAD_INPUT, &e.to_string()),
+    };
+    let (particles, sbox) = match build_packing(&scene) {
+        Ok(x) => x,
+        Err(e) => return fail(exit::BAD_INPUT, &e.to_string()),
+    };
+    let resolved = match resolve(&scene, &particles) {
+        Ok(r) => r,
+        Err(e) => return fail(exit::BAD_INPUT, &e.to_string()),
+    };
+    let job = Job {
+        scene: &scene,
+        opts: &opts,
+        comm: &comm,
+        particles,
+        sbox,
+        resolved,
+    };
+    combos::dispatch(&scene, job)
+}
+
+/// Builds the particles and the box of a scene.
+pub fn build_packing(scene: &Scene) -> Result<(Particles, SimBox), InputError> {
+    let path = &scene.path;
+    match &scene.packing {
+        PackingSource::Generate {
+            count,
+            d_min,
+            d_max,
+            distribution,
+            density,
+            seed,
+            solid_fraction,
+            aspect,
+        } => {
+            let spec = generate::GenSpec {
+                count: *count,
+                d_min: *d_min,
+                d_max: *d_max,
+                distribution: *distribution,
+                density: *density,
+                seed: *seed,
+                solid_fraction: *solid_fraction,
+                aspect: *aspect,
+            };
+            let (p, lo, hi) = generate::generate(&spec)
+                .map_err(|e| InputError::new(path, "particles.solid_fraction", e.0))?;
+            Ok((
+                p,
+                SimBox {
+                    lo,
+                    hi,
+                    periodic: scene.periodic,
+                },
+            ))
+        }
+        PackingSource::File { path: fp, .. } => {
+            let is_h5 = fp.extension().is_some_and(|e| e == "h5");
+            let (p, file_box) = if is_h5 {
+                let st = h5::read_state(fp)
+                    .map_err(|e| InputError::new(path, "particles.file", e.to_string()))?;
+                let mut p = Particles::default();
+                let q = &st.particles;
+                for k in 0..q.id.len() {
+                    p.push(q.id[k], q.radius[k], q.density[k], V3::from(q.position[k]));
+                    p.v[k] = V3::from(q.velocity[k]);
+                    p.w[k] = V3::from(q.angular_velocity[k]);
+                }
+                (
+                    p,
+                    Some((V3::from(st.meta.box_lo), V3::from(st.meta.box_hi))),
+                )
+            } else {
+                let p = crate::io::csv::read(fp)
+                    .map_err(|e| InputError::new(path, "particles.file", e))?;
+                (p, None)
+            };
+            let (lo, hi) = match (scene.box_lo, scene.box_hi, file_box) {
+                (Some(lo), Some(hi), _) => (V3::from(lo), V3::from(hi)),
+                (_, _, Some(b)) => b,
+                _ => {
+                    // fit the walls to the particles
+                    let mut lo = V3::repeat(f64::INFINITY);
+                    let mut hi = V3::repeat(f64::NEG_INFINITY);
+                    for i in 0..p.len() {
+                        lo = lo.inf(&(p.x[i] - V3::repeat(p.radius[i])));
+                        hi = hi.sup(&(p.x[i] + V3::repeat(p.radius[i])));
+                    }
+                    (lo, hi)
+                }
+            };
+            let sbox = SimBox {
+                lo,
+                hi,
+                periodic: scene.periodic,
+            };
+            for i in 0..p.len() {
+                for k in 0..3 {
+                    if !scene.periodic[k] && (p.x[i][k] < lo[k] || p.x[i][k] > hi[k]) {
+                        return Err(InputError::new(
+                            path,
+                            "particles.file",
+                            format!("particle {} at {:?} lies outside the walls of axis {k} [{}, {}] (see box.lo, box.hi)", p.id[i], p.x[i].as_slice(), lo[k], hi[k]),
+                        ));
+                    }
+                }
+            }
+            Ok((p, sbox))
+        }
+    }
+}
+
+/// Derives dt, tc, skin and the wall speed; refuses a dt above the stability limit.
+pub fn resolve(scene: &Scene, p: &Particles) -> Result<Resolved, InputError> {
+    let m_min = p.min_mass();
+    // lightest pair: two of the lightest particles; the wall contact (m* = m) is slower
+    let meff = 0.5 * m_min;
+    let tc = std::f64::consts::PI / (scene.material.kn / meff).sqrt();
+    let limit = DT_STABILITY_FRACTION * tc;
+    let dt = match scene.dt {
+        Some(dt) => {
+            if dt > limit {
+                return Err(InputError::new(
+                    &scene.path,
+                    "md.dt",
+                    format!(
+                        "{dt:e} s is above the stability limit tc/25 = {limit:e} s (tc = {tc:e} s for kn = {} N/m and the lightest pair, m* = {meff:e} kg); allowed: (0, {limit:e}]",
+                        scene.material.kn
+                    ),
+                ));
+            }
+            dt
+        }
+        None => scene.dt_fraction * tc,
+    };
+    // damping must also be resolved by the step: c dt / m* < 1 for the lightest pair
+    let cn = LinearDashpot::new(&scene.material).damping(meff);
+    let c = cn + scene.material.gamma_t.map_or(0.5 * cn, |g| g * meff);
+    if c * dt / meff > 1.0 {
+        return Err(InputError::new(
+            &scene.path,
+            if matches!(scene.material.damping, config::Damping::Rate(_)) { "material.gamma_n" } else { "md.dt" },
+            format!("the damping rate times dt is {:.3} (> 1): the explicit step cannot resolve it; lower the damping or dt", c * dt / meff),
+        ));
+    }
+    let (rmin, _) = p.radius_range();
+    let mean_d = 2.0 * p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
+    let skin = scene.skin.unwrap_or(0.2 * rmin);
+    let max_wall_speed = scene.max_wall_speed.unwrap_or(0.02 * mean_d / tc);
+    let servo_gain = scene.servo_gain.unwrap_or(0.5 * dt / tc);
+    Ok(Resolved {
+        dt,
+        tc,
+        skin,
+        max_wall_speed,
+        mean_d,
+        servo_gain,
+    })
+}
+
+struct Job<'a> {
+    scene: &'a Scene,
+    opts: &'a Options,
+    comm: &'a MpiComm,
+    particles: Particles,
+    sbox: SimBox,
+    resolved: Resolved,
+}
+
+/// stdout plus a log file.
+struct Tee {
+    file: Option<std::fs::File>,
+}
+
+impl Write for Tee {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        std::io::stdout().write_all(buf)?;
+        if let Some(f) = self.file.as_mut() {
+            f.write_all(buf)?;
+        }
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stdout().flush()?;
+        if let Some(f) = self.file.as_mut() {
+            f.flush()?;
+        }
+        Ok(())
+    }
+}
+
+impl combos::WithLaws for Job<'_> {
+    type Out = i32;
+    fn call<T: TangentialLaw>(self, normal: LinearDashpot, tangential: T) -> i32 {
+        let Job {
+            scene,
+            opts,
+            comm,
+            particles,
+            sbox,
+            resolved,
+        } = self;
+        let root = comm.rank() == 0;
+        let fail = |code: i32, msg: &str| {
+            if root {
+                eprintln!("granmpi: error: {msg}");
+            }
+            code
+        };
+        let walls = Walls::new(&sbox, resolved.servo_gain, resolved.max_wall_speed);
+        let gravity = scene.gravity.map(V3::from);
+        let mut md = Md::new(
+            particles,
+            sbox,
+            walls,
+            normal,
+            tangential,
+            gravity,
+            resolved.dt,
+            resolved.skin,
+        );
+        md.wall_tangential = tangential.with_mu(scene.wall_friction);
+        if let Err(e) = md.setup(comm) {
+            return fail(exit::BAD_INPUT, &format!("{}: {e}", scene.path.display()));
+        }
+        // Deep overlaps in a read packing: refuse, or relax before the first stage.
+        let mut relax_steps = None;
+        if let PackingSource::File {
+            relax, max_overlap, ..
+        } = &scene.packing
+        {
+            if let Some((a, b, frac)) = deepest_overlap(&md) {
+                if frac > *max_overlap {
+                    if !*relax {
+                        return fail(
+                            exit::BAD_INPUT,
+                            &format!(
+                                "{}: key `particles.file`: particles {a} and {b} overlap by {:.3} of the smaller radius, above particles.max_overlap = {max_overlap}; allowed: fix the packing, raise max_overlap, or set particles.overlap = \"relax\"",
+                                scene.path.display(),
+                                frac
+                            ),
+                        );
+                    }
+                    match relax_overlaps(&mut md, comm, *max_overlap) {
+                        Ok(n) => relax_steps = Some(n),
+                        Err(e) => return fail(exit::RUN_FAILED, &e),
+                    }
+                }
+            }
+        }
+        let n = comm_sum(comm, md.p.len() as u64);
+        if opts.command == config_check() {
+            if root {
+                print_resolved(scene, &resolved, &md, n);
+            }
+            return exit::OK;
+        }
+        // Output directory: only now, after every check passed.
+        let out_dir = opts.out.clone().unwrap_or_else(|| {
+            PathBuf::from("results").join(
+                scene
+                    .path
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or_else(|| "run".into()),
+            )
+        });
+        if root {
+            if let Err(e) = std::fs::create_dir_all(&out_dir) {
+                return fail(
+                    exit::IO,
+                    &format!(
+                        "{}: cannot create the output directory: {e}",
+                        out_dir.display()
+                    ),
+                );
+            }
+        }
+        comm.barrier();
+        let log_file = if root {
+            std::fs::File::create(out_dir.join("log.txt")).ok()
+        } else {
+            None
+        };
+        let mut tee = Tee { file: log_file };
+        let mut log = crate::protocol::Log {
+            out: if root { Some(&mut tee) } else { None },
+        };
+        log.line(&format!(
+            "# granmpi {} — {}",
+            env!("CARGO_PKG_VERSION"),
+            scene.path.display()
+        ));
+        if !scene.title.is_empty() {
+            log.line(&format!("# {}", scene.title));
+        }
+        log.line(&format!(
+            "# {n} particles, {} rank(s) x {} thread(s), laws: linear spring-dashpot normal{}, dt {:.4e} s = tc/{:.1}, skin {:.3e} m",
+            comm.size(),
+            opts.threads,
+            if T::ACTIVE { " + tangential spring with Coulomb cap" } else { ", frictionless" },
+            resolved.dt,
+            resolved.tc / resolved.dt,
+            resolved.skin
+        ));
+        if let Some(k) = relax_steps {
+            log.line(&format!(
+                "# relaxed the deep overlaps of the read packing in {k} quench steps"
+            ));
+        }
+        let world = &comm.world;
+        let write = |path: &Path, st: &h5::State| {
+            h5::write_state(path, st, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
+        };
+        let t0 = std::time::Instant::now();
+        let result = crate::protocol::run(&mut md, scene, comm, &out_dir, &write, &mut log);
+        let total = t0.elapsed().as_secs_f64();
+        match result {
+            Ok(reports) => {
+                log.line("# time per stage of the protocol:");
+                for (k, r) in reports.iter().enumerate() {
+                    log.line(&format!(
+                        "#   {:>2} {:<24} {:>10} steps {:>10.2} s  {}",
+                        k + 1,
+                        r.name,
+                        r.steps,
+                        r.seconds,
+                        if r.converged {
+                            "converged"
+                        } else {
+                            "NOT CONVERGED"
+                        }
+                    ));
+                }
+                log.line("# time per stage of the step:");
+                for (name, s) in md.timers.rows() {
+                    log.line(&format!(
+                        "#   {name:<12} {s:>10.3} s {:>6.1} %",
+                        100.0 * s / total.max(1e-12)
+                    ));
+                }
+                log.line(&format!(
+                    "# total {total:.3} s, {} neighbour rebuilds; final state {}",
+                    md.rebuilds,
+                    out_dir.join("final.h5").display()
+                ));
+                if reports.iter().any(|r| !r.converged) {
+                    log.line("# WARNING: at least one stage did not converge (see above); the files say converged = 0");
+                }
+                exit::OK
+            }
+            Err(crate::protocol::RunError::Io(m)) => fail(exit::IO, &m),
+            Err(e) => fail(exit::RUN_FAILED, &e.to_string()),
+        }
+    }
+}
+
+fn config_check() -> Command {
+    Command::Check
+}
+
+fn comm_sum(comm: &dyn Comm, x: u64) -> u64 {
+    let mut v = [x];
+    comm.sum_u64(&mut v);
+    v[0]
+}
+
+/// The deepest overlap of the current contact lists: (id, id or wall id, overlap / smaller radius).
+pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw>(md: &Md<N, T>) -> Option<(u64, u64, f64)> {
+    let mut best: Option<(u64, u64, f64)> = None;
+    for k in 0..md.pairs.a.len() {
+        let (_, _, gap) = md.pair_geometry(k);
+        if gap < 0.0 {
+            let (a, b) = (md.pairs.a[k] as usize, md.pairs.b[k] as usize);
+            let f = -gap / md.p.radius[a].min(md.p.radius[b]);
+            if best.is_none_or(|x| f > x.2) {
+                best = Some((md.p.id[a], md.p.id[b], f));
+            }
+        }
+    }
+    for k in 0..md.wl.p.len() {
+        let gap = md.wall_gap(k);
+        if gap < 0.0 {
+            let i = md.wl.p[k] as usize;
+            let f = -gap / md.p.radius[i];
+            if best.is_none_or(|x| f > x.2) {
+                best = Some((
+                    md.p.id[i],
+                    crate::domain::wall_id(md.wl.wall[k] as usize),
+                    f,
+                ));
+            }
+        }
+    }
+    best
+}
+
+/// Relaxes deep overlaps by quenched steps (velocities zeroed before each step, walls fixed):
+/// a gradient descent on the elastic energy with step (ω dt)²/2 < 1, stable for any overlap.
+pub fn relax_overlaps<N: NormalLaw, T: TangentialLaw>(
+    md: &mut Md<N, T>,
+    comm: &dyn Comm,
+    max_overlap: f64,
+) -> Result<u64, String> {
+    let target = md.walls.target.take();
+    let cap = 2_000_000u64;
+    let mut k = 0;
+    while deepest_overlap(md).is_some_and(|x| x.2 > max_overlap) {
+        if k >= cap {
+            return Err(format!(
+                "the overlaps could not be relaxed below {max_overlap} in {cap} steps"
+            ));
+        }
+        for i in 0..md.p.len() {
+            md.p.v[i] = V3::zeros();
+            md.p.w[i] = V3::zeros();
+        }
+        md.step(comm).map_err(|e| e.to_string())?;
+        k += 1;
+    }
+    for i in 0..md.p.len() {
+        md.p.v[i] = V3::zeros();
+        md.p.w[i] = V3::zeros();
+    }
+    md.step = 0;
+    md.time = 0.0;
+    md.walls.target = target;
+    md.setup(comm).map_err(|e| e.to_string())?;
+    Ok(k)
+}
+
+fn print_resolved<N: NormalLaw, T: TangentialLaw>(
+    scene: &Scene,
+    r: &Resolved,
+    md: &Md<N, T>,
+    n: u64,
+) {
+    let (rmin, rmax) = md.p.radius_range();
+    let l = md.sbox.len();
+    println!("input            {}", scene.path.display());
+    println!("method           md");
+    println!("particles        {n}");
+    println!(
+        "diameters        {:.4e} .. {:.4e} m, mean {:.4e} m",
+        2.0 * rmin,
+        2.0 * rmax,
+        r.mean_d
+    );
+    println!(
+        "box              [{:.4e}, {:.4e}, {:.4e}] m, boundaries {:?}",
+        l.x,
+        l.y,
+        l.z,
+        scene.periodic.map(|p| if p { "periodic" } else { "walls" })
+    );
+    println!(
+        "solid fraction   {:.5}",
+        md.p.solid_volume() / md.sbox.volume()
+    );
+    println!(
+        "laws             linear spring-dashpot normal{}",
+        if T::ACTIVE {
+            " + tangential spring with Coulomb cap"
+        } else {
+            " (frictionless)"
+        }
+    );
+    println!(
+        "kn, kt           {:.6e} N/m, {:.6e} N/m",
+        scene.material.kn, scene.material.kt
+    );
+    println!("contact time tc  {:.6e} s (lightest pair, undamped)", r.tc);
+    println!(
+        "dt               {:.6e} s = tc/{:.2} (stability limit tc/25 = {:.6e} s)",
+        r.dt,
+        r.tc / r.dt,
+        r.tc / 25.0
+    );
+    println!("skin             {:.4e} m", r.skin);
+    println!(
+        "wall servo       gain {:.4e}, max speed {:.4e} m/s",
+        r.servo_gain, r.max_wall_speed
+    );
+    for (k, s) in scene.stages.iter().enumerate() {
+        let extra = match &s.kind {
+            StageKind::Compaction { pressure, .. } => {
+                format!(
+                    ", stiffness level kn/(p<d>) = {:.4e}",
+                    scene.material.kn / (pressure * r.mean_d)
+                )
+            }
+            _ => String::new(),
+        };
+        println!(
+            "stage {:<2}         {} ({:?}){extra}",
+            k + 1,
+            s.name,
+            s.kind
+        );
+    }
+    println!(
+        "contacts now     {} pair candidates, {} wall candidates",
+        md.pairs.a.len(),
+        md.wl.p.len()
+    );
+}
+
+/// Checks a scene and its packing without MPI (for tests): the same checks as `granmpi check`.
+pub fn check_scene(path: &Path) -> Result<(Scene, Resolved), InputError> {
+    let scene = config::load(path)?;
+    let (p, _) = build_packing(&scene)?;
+    let r = resolve(&scene, &p)?;
+    Ok((scene, r))
+}

@@ -1,0 +1,758 @@
+//! Input layer: reads a `.in` file (TOML), checks it strictly and resolves it into a
+//! [`Scene`]. The engine never sees the file format; it only sees the `Scene`.
+
+pub mod error;
+pub mod schema;
+
+use std::path::{Path, PathBuf};
+
+pub use error::InputError;
+use schema::{Input, StageIn};
+
+/// The method that solves the contacts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Molecular dynamics: soft contacts, explicit time stepping.
+    Md,
+}
+
+/// How the normal damping is given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Damping {
+    /// Restitution coefficient e: c = 2ζ√(kn m*), ζ = −ln e / √(π² + ln² e).
+    Restitution(f64),
+    /// Rate γn (1/s): c = m* γn.
+    Rate(f64),
+}
+
+/// Contact material.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Material {
+    /// Normal stiffness, N/m.
+    pub kn: f64,
+    /// Tangential stiffness, N/m.
+    pub kt: f64,
+    /// Normal damping.
+    pub damping: Damping,
+    /// Tangential damping rate, 1/s (None: half the normal damping coefficient).
+    pub gamma_t: Option<f64>,
+    /// Friction coefficient.
+    pub mu: f64,
+    /// Clamp the normal force at zero.
+    pub normal_clamp: bool,
+}
+
+/// Size distribution of generated particles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SizeDistribution {
+    /// Uniform in diameter.
+    Uniform,
+    /// Equal solid volume per size class (pdf ∝ d⁻³).
+    UniformVolume,
+}
+
+/// Where the particles come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PackingSource {
+    /// A random loose packing generated from a seed.
+    Generate {
+        /// Number of particles.
+        count: usize,
+        /// Smallest diameter, m.
+        d_min: f64,
+        /// Largest diameter, m.
+        d_max: f64,
+        /// Size distribution.
+        distribution: SizeDistribution,
+        /// Density, kg/m³.
+        density: f64,
+        /// Random seed.
+        seed: u64,
+        /// Solid fraction of the loose packing.
+        solid_fraction: f64,
+        /// Box aspect ratio.
+        aspect: [f64; 3],
+    },
+    /// A packing read from a file.
+    File {
+        /// Resolved path.
+        path: PathBuf,
+        /// Relax deep overlaps instead of refusing them.
+        relax: bool,
+        /// Largest accepted overlap, fraction of the smaller radius.
+        max_overlap: f64,
+    },
+}
+
+/// Wall behaviour during a stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WallMode {
+    /// Walls do not move.
+    Fixed,
+    /// Walls are servo-controlled to hold the last compaction pressure.
+    Servo,
+}
+
+/// One resolved protocol stage.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StageKind {
+    /// Isotropic compaction at a pressure until equilibrium.
+    Compaction {
+        /// Target pressure, Pa.
+        pressure: f64,
+        /// Relative tolerance on every wall stress.
+        tolerance: f64,
+    },
+    /// Run until equilibrium with the given wall mode.
+    Relaxation {
+        /// Walls fixed or servo-controlled.
+        walls: WallMode,
+    },
+    /// A fixed number of steps.
+    Run {
+        /// Number of steps.
+        steps: u64,
+        /// Walls fixed or servo-controlled.
+        walls: WallMode,
+    },
+}
+
+/// A stage with its equilibrium thresholds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stage {
+    /// Name in the log.
+    pub name: String,
+    /// What the stage does.
+    pub kind: StageKind,
+    /// Largest unbalanced-force ratio.
+    pub max_unbalanced: f64,
+    /// Largest kinetic/elastic energy ratio.
+    pub max_ke_ratio: f64,
+    /// Cap on steps.
+    pub max_steps: u64,
+    /// Steps between checks.
+    pub check_every: u64,
+}
+
+/// A validated scene: everything the engine needs, in SI units.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// The input file.
+    pub path: PathBuf,
+    /// Its text (stored in output files).
+    pub text: String,
+    /// Title.
+    pub title: String,
+    /// Method.
+    pub method: Method,
+    /// Particles.
+    pub packing: PackingSource,
+    /// Material.
+    pub material: Material,
+    /// Friction on.
+    pub friction: bool,
+    /// Gravity vector, if any.
+    pub gravity: Option<[f64; 3]>,
+    /// Periodic axes.
+    pub periodic: [bool; 3],
+    /// Box corners given in the input.
+    pub box_lo: Option<[f64; 3]>,
+    /// Upper corner.
+    pub box_hi: Option<[f64; 3]>,
+    /// Servo gain (None: 0.5 dt/tc).
+    pub servo_gain: Option<f64>,
+    /// Largest wall speed (None: derived).
+    pub max_wall_speed: Option<f64>,
+    /// Wall friction coefficient.
+    pub wall_friction: f64,
+    /// Time step given directly.
+    pub dt: Option<f64>,
+    /// Time step as a fraction of tc.
+    pub dt_fraction: f64,
+    /// Verlet skin (None: 0.1 d_min).
+    pub skin: Option<f64>,
+    /// Stages.
+    pub stages: Vec<Stage>,
+    /// Output settings.
+    pub output: schema::OutputIn,
+}
+
+/// Largest accepted time step as a fraction of the contact time (physics.md §1).
+pub const DT_STABILITY_FRACTION: f64 = 1.0 / 25.0;
+
+/// Reads and validates an input file.
+pub fn load(path: &Path) -> Result<Scene, InputError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| InputError::new(path, "", format!("cannot read the input file: {e}")))?;
+    parse(path, &text)
+}
+
+/// Parses and validates an input text (the file name is used in messages only).
+pub fn parse(path: &Path, text: &str) -> Result<Scene, InputError> {
+    let input: Input = toml::from_str(text).map_err(|e| serde_error(path, text, &e))?;
+    validate(path, text, input).map_err(|mut e| {
+        if e.line.is_none() && e.file == path {
+            e.line = error::locate(text, &e.key);
+        }
+        e
+    })
+}
+
+fn serde_error(path: &Path, text: &str, e: &toml::de::Error) -> InputError {
+    let msg = e.message().trim().to_string();
+    let (line, key) = match e.span() {
+        Some(span) => {
+            let line = error::line_of(text, span.start);
+            (Some(line), key_at(text, span.start, &msg))
+        }
+        None => (None, String::new()),
+    };
+    let message = if let Some(field) = between(&msg, "unknown field `", "`") {
+        format!(
+            "unknown key `{field}`; {}",
+            msg.split_once(", ")
+                .map(|x| x.1)
+                .unwrap_or("see docs/input.md")
+        )
+    } else {
+        msg
+    };
+    InputError {
+        file: path.to_path_buf(),
+        line,
+        key,
+        message,
+    }
+}
+
+fn between<'a>(s: &'a str, a: &str, b: &str) -> Option<&'a str> {
+    let i = s.find(a)? + a.len();
+    let j = s[i..].find(b)? + i;
+    Some(&s[i..j])
+}
+
+/// The dotted key at a byte offset: the table header in force there plus the key on the line.
+fn key_at(text: &str, offset: usize, msg: &str) -> String {
+    let upto = &text[..offset.min(text.len())];
+    let line_start = upto.rfind('\n').map(|p| p + 1).unwrap_or(0);
+    let line_end = text[line_start..]
+        .find('\n')
+        .map(|p| p + line_start)
+        .unwrap_or(text.len());
+    let line = text[line_start..line_end].trim();
+    let mut header = String::new();
+    let mut stage_index: i64 = -1;
+    for l in text[..line_start].lines() {
+        let l = l.trim();
+        if l.starts_with("[[") {
+            let name = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+            if name == "stage" {
+                stage_index += 1;
+                header = format!("stage[{stage_index}]");
+            } else {
+                header = name;
+            }
+        } else if l.starts_with('[') {
+            header = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+        }
+    }
+    let field =
+        between(msg, "unknown field `", "`").or_else(|| between(msg, "missing field `", "`"));
+    let here = if line.starts_with('[') {
+        let l = line.trim_matches(|c| c == '[' || c == ']').trim();
+        if line.starts_with("[[") && l == "stage" {
+            format!("stage[{}]", stage_index + 1)
+        } else {
+            l.to_string()
+        }
+    } else {
+        let k = line.split('=').next().unwrap_or("").trim().to_string();
+        if header.is_empty() {
+            k
+        } else {
+            format!("{header}.{k}")
+        }
+    };
+    match field {
+        Some(f) if line.starts_with('[') || line.is_empty() => {
+            if here.is_empty() {
+                f.to_string()
+            } else {
+                format!("{here}.{f}")
+            }
+        }
+        Some(f) if !line.contains(&format!("{f}")) => {
+            if header.is_empty() {
+                f.to_string()
+            } else {
+                format!("{header}.{f}")
+            }
+        }
+        _ => here,
+    }
+}
+
+struct Checker<'a> {
+    path: &'a Path,
+}
+
+impl Checker<'_> {
+    fn err(&self, key: &str, msg: impl Into<String>) -> InputError {
+        InputError::new(self.path, key, msg)
+    }
+    fn positive(&self, key: &str, v: f64) -> Result<f64, InputError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(key, format!("must be a finite number > 0, got {v}")))
+        }
+    }
+    fn non_negative(&self, key: &str, v: f64) -> Result<f64, InputError> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(key, format!("must be a finite number >= 0, got {v}")))
+        }
+    }
+    fn required<T>(&self, key: &str, v: Option<T>, why: &str) -> Result<T, InputError> {
+        v.ok_or_else(|| self.err(key, format!("is required {why}")))
+    }
+}
+
+fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
+    let c = Checker { path };
+    if inp.version != 1 {
+        return Err(c.err(
+            "version",
+            format!("unsupported format version {}; allowed: 1", inp.version),
+        ));
+    }
+    let method = match inp.method.as_str() {
+        "md" => Method::Md,
+        "cd" => {
+            return Err(c.err(
+                "method",
+                "\"cd\" (contact dynamics) is not available in this version; allowed: \"md\"",
+            ))
+        }
+        m => return Err(c.err("method", format!("unknown method \"{m}\"; allowed: \"md\""))),
+    };
+    if inp.effects.cohesion {
+        return Err(c.err(
+            "effects.cohesion",
+            "capillary cohesion is not available in this version; allowed: false",
+        ));
+    }
+    let gravity = match inp.effects.gravity {
+        Some(g) if g.iter().any(|x| !x.is_finite()) => {
+            return Err(c.err("effects.gravity", "must be three finite numbers (m/s²)"))
+        }
+        g => g,
+    };
+
+    // Material.
+    let m = &inp.material;
+    let kn = c.positive("material.kn", m.kn)?;
+    let kt = match m.kt {
+        Some(kt) => c.non_negative("material.kt", kt)?,
+        None => 2.0 / 7.0 * kn,
+    };
+    let damping = match (m.restitution, m.gamma_n) {
+        (Some(_), Some(_)) => {
+            return Err(c.err(
+                "material.gamma_n",
+                "give either `restitution` or `gamma_n`, not both",
+            ))
+        }
+        (Some(e), None) => {
+            if !(e > 0.0 && e <= 1.0) {
+                return Err(c.err(
+                    "material.restitution",
+                    format!("must be in (0, 1], got {e}"),
+                ));
+            }
+            Damping::Restitution(e)
+        }
+        (None, Some(g)) => Damping::Rate(c.non_negative("material.gamma_n", g)?),
+        (None, None) => {
+            return Err(c.err(
+                "material.restitution",
+                "is required (or give `gamma_n`, a damping rate in 1/s)",
+            ))
+        }
+    };
+    let gamma_t = match m.gamma_t {
+        Some(g) => Some(c.non_negative("material.gamma_t", g)?),
+        None => None,
+    };
+    if !(m.mu.is_finite() && m.mu >= 0.0) {
+        return Err(c.err(
+            "material.mu",
+            format!("must be a finite number >= 0, got {}", m.mu),
+        ));
+    }
+    if inp.effects.friction && kt == 0.0 && m.mu > 0.0 {
+        return Err(c.err("material.kt", "must be > 0 when friction is on"));
+    }
+    let material = Material {
+        kn,
+        kt,
+        damping,
+        gamma_t,
+        mu: m.mu,
+        normal_clamp: m.normal_clamp,
+    };
+
+    // Particles.
+    let p = &inp.particles;
+    let packing = if let Some(f) = &p.file {
+        for (k, set) in [
+            ("count", p.count.is_some()),
+            ("d_min", p.d_min.is_some()),
+            ("d_max", p.d_max.is_some()),
+            ("density", p.density.is_some()),
+            ("solid_fraction", p.solid_fraction.is_some()),
+        ] {
+            if set {
+                return Err(c.err(
+                    &format!("particles.{k}"),
+                    "is not allowed with `particles.file` (the file gives the particles)",
+                ));
+            }
+        }
+        let base = path.parent().unwrap_or(Path::new("."));
+        let fp = base.join(f);
+        if !fp.is_file() {
+            return Err(c.err(
+                "particles.file",
+                format!("cannot read the packing file {}", fp.display()),
+            ));
+        }
+        let ext = fp.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if ext != "csv" && ext != "h5" {
+            return Err(c.err(
+                "particles.file",
+                format!("unknown packing format \".{ext}\"; allowed: .csv, .h5"),
+            ));
+        }
+        let relax = match p.overlap.as_str() {
+            "refuse" => false,
+            "relax" => true,
+            o => {
+                return Err(c.err(
+                    "particles.overlap",
+                    format!("unknown value \"{o}\"; allowed: \"refuse\", \"relax\""),
+                ))
+            }
+        };
+        let max_overlap = c.positive("particles.max_overlap", p.max_overlap)?;
+        PackingSource::File {
+            path: fp,
+            relax,
+            max_overlap,
+        }
+    } else {
+        let why = "(or give `particles.file`)";
+        let count = c.required("particles.count", p.count, why)?;
+        if count == 0 || count > u32::MAX as u64 / 2 {
+            return Err(c.err(
+                "particles.count",
+                format!("must be in [1, {}], got {count}", u32::MAX / 2),
+            ));
+        }
+        let d_min = c.positive(
+            "particles.d_min",
+            c.required("particles.d_min", p.d_min, why)?,
+        )?;
+        let d_max = c.positive(
+            "particles.d_max",
+            c.required("particles.d_max", p.d_max, why)?,
+        )?;
+        if d_max < d_min {
+            return Err(c.err(
+                "particles.d_max",
+                format!("must be >= d_min ({d_min}), got {d_max}"),
+            ));
+        }
+        let density = c.positive(
+            "particles.density",
+            c.required("particles.density", p.density, why)?,
+        )?;
+        let nu = c.required("particles.solid_fraction", p.solid_fraction, why)?;
+        if !(nu > 0.0 && nu < 0.74) {
+            return Err(c.err(
+                "particles.solid_fraction",
+                format!("must be in (0, 0.74), got {nu}"),
+            ));
+        }
+        if nu > 0.4 {
+            return Err(c.err(
+                "particles.solid_fraction",
+                format!("{nu} is too dense for a random loose packing (random sequential addition reaches about 0.35); allowed: (0, 0.4]"),
+            ));
+        }
+        let distribution =
+            match p.distribution.as_str() {
+                "uniform" => SizeDistribution::Uniform,
+                "uniform_volume" => SizeDistribution::UniformVolume,
+                d => return Err(c.err(
+                    "particles.distribution",
+                    format!(
+                        "unknown distribution \"{d}\"; allowed: \"uniform\", \"uniform_volume\""
+                    ),
+                )),
+            };
+        for (i, a) in p.aspect.iter().enumerate() {
+            c.positive(&format!("particles.aspect[{i}]"), *a)?;
+        }
+        PackingSource::Generate {
+            count: count as usize,
+            d_min,
+            d_max,
+            distribution,
+            density,
+            seed: p.seed,
+            solid_fraction: nu,
+            aspect: p.aspect,
+        }
+    };
+
+    // Box.
+    let mut periodic = [false; 3];
+    for (i, b) in inp.sbox.boundary.iter().enumerate() {
+        periodic[i] = match b.as_str() {
+            "walls" => false,
+            "periodic" => true,
+            o => {
+                return Err(c.err(
+                    &format!("box.boundary[{i}]"),
+                    format!("unknown boundary \"{o}\"; allowed: \"walls\", \"periodic\""),
+                ))
+            }
+        };
+    }
+    match (inp.sbox.lo, inp.sbox.hi) {
+        (Some(lo), Some(hi)) => {
+            for i in 0..3 {
+                if !(lo[i].is_finite() && hi[i].is_finite() && hi[i] > lo[i]) {
+                    return Err(c.err(
+                        "box.hi",
+                        format!(
+                            "must be finite and above box.lo on every axis (axis {i}: lo {} hi {})",
+                            lo[i], hi[i]
+                        ),
+                    ));
+                }
+            }
+        }
+        (None, None) => {
+            if matches!(packing, PackingSource::File { .. })
+                && periodic.iter().any(|&x| x)
+                && !fp_is_h5(&packing)
+            {
+                return Err(c.err(
+                    "box.lo",
+                    "is required (with box.hi) for a CSV packing with periodic axes",
+                ));
+            }
+        }
+        _ => return Err(c.err("box.lo", "give both `box.lo` and `box.hi`, or neither")),
+    }
+    if matches!(packing, PackingSource::Generate { .. }) && inp.sbox.lo.is_some() {
+        return Err(c.err("box.lo", "is not allowed with a generated packing (its box follows from count and solid_fraction)"));
+    }
+
+    // Walls.
+    let g = inp.walls.servo_gain;
+    if let Some(g) = g {
+        if !(g > 0.0 && g <= 1.0) {
+            return Err(c.err("walls.servo_gain", format!("must be in (0, 1], got {g}")));
+        }
+    }
+    let max_wall_speed = match inp.walls.max_speed {
+        Some(v) => Some(c.positive("walls.max_speed", v)?),
+        None => None,
+    };
+
+    // MD.
+    if method == Method::Md && inp.md.dt.is_some() && inp.md.dt_fraction.is_some() {
+        return Err(c.err(
+            "md.dt_fraction",
+            "give either `dt` or `dt_fraction`, not both",
+        ));
+    }
+    let dt = match inp.md.dt {
+        Some(dt) => Some(c.positive("md.dt", dt)?),
+        None => None,
+    };
+    let dt_fraction = match inp.md.dt_fraction {
+        Some(f) => {
+            let f = c.positive("md.dt_fraction", f)?;
+            if f > DT_STABILITY_FRACTION {
+                return Err(c.err("md.dt_fraction", format!("{f} is above the stability limit: allowed (0, {DT_STABILITY_FRACTION}] (dt <= tc/25, physics.md §1)")));
+            }
+            f
+        }
+        None => 0.02,
+    };
+    let skin = match inp.md.skin {
+        Some(s) => Some(c.positive("md.skin", s)?),
+        None => None,
+    };
+
+    // Stages.
+    if inp.stages.is_empty() {
+        return Err(c.err("stage", "at least one [[stage]] is required"));
+    }
+    let mut stages = Vec::new();
+    let mut have_pressure = false;
+    for (i, s) in inp.stages.iter().enumerate() {
+        stages.push(stage(&c, i, s, &periodic, &mut have_pressure)?);
+    }
+
+    // Output.
+    if inp.output.log_every == 0 {
+        return Err(c.err("output.log_every", "must be >= 1"));
+    }
+
+    Ok(Scene {
+        path: path.to_path_buf(),
+        text: text.to_string(),
+        title: inp.title.clone(),
+        method,
+        packing,
+        material,
+        friction: inp.effects.friction,
+        gravity,
+        periodic,
+        box_lo: inp.sbox.lo,
+        box_hi: inp.sbox.hi,
+        servo_gain: g,
+        max_wall_speed,
+        wall_friction: c.non_negative("walls.friction", inp.walls.friction)?,
+        dt,
+        dt_fraction,
+        skin,
+        stages,
+        output: inp.output.clone(),
+    })
+}
+
+fn fp_is_h5(p: &PackingSource) -> bool {
+    matches!(p, PackingSource::File { path, .. } if path.extension().is_some_and(|e| e == "h5"))
+}
+
+fn stage(
+    c: &Checker,
+    i: usize,
+    s: &StageIn,
+    periodic: &[bool; 3],
+    have_pressure: &mut bool,
+) -> Result<Stage, InputError> {
+    let key = |k: &str| format!("stage[{i}].{k}");
+    let not_for = |k: &str, set: bool, kind: &str| -> Result<(), InputError> {
+        if set {
+            Err(c.err(&key(k), format!("is not a key of a \"{kind}\" stage")))
+        } else {
+            Ok(())
+        }
+    };
+    let walls_mode = |w: &Option<String>| -> Result<WallMode, InputError> {
+        match w.as_deref() {
+            None | Some("fixed") => Ok(WallMode::Fixed),
+            Some("servo") => {
+                if !*have_pressure {
+                    return Err(c.err(
+                        &key("walls"),
+                        "\"servo\" needs an earlier compaction stage (it holds that pressure)",
+                    ));
+                }
+                Ok(WallMode::Servo)
+            }
+            Some(o) => Err(c.err(
+                &key("walls"),
+                format!("unknown value \"{o}\"; allowed: \"fixed\", \"servo\""),
+            )),
+        }
+    };
+    let kind = match s.kind.as_str() {
+        "compaction" => {
+            not_for("steps", s.steps.is_some(), "compaction")?;
+            not_for("walls", s.walls.is_some(), "compaction")?;
+            let p = c.required(&key("pressure"), s.pressure, "for a compaction stage (Pa)")?;
+            if !(p.is_finite() && p > 0.0) {
+                return Err(c.err(&key("pressure"), format!("must be a finite pressure > 0 Pa, got {p} (for \"0 Pa\" use a small pressure, see samples.md)")));
+            }
+            if periodic.iter().all(|&x| x) {
+                return Err(c.err(&key("kind"), "compaction needs walls on at least one axis (a stress-controlled periodic cell is not available)"));
+            }
+            let tol = s.pressure_tolerance.unwrap_or(0.01);
+            if !(tol > 0.0 && tol < 1.0) {
+                return Err(c.err(
+                    &key("pressure_tolerance"),
+                    format!("must be in (0, 1), got {tol}"),
+                ));
+            }
+            *have_pressure = true;
+            StageKind::Compaction {
+                pressure: p,
+                tolerance: tol,
+            }
+        }
+        "relaxation" => {
+            not_for("steps", s.steps.is_some(), "relaxation")?;
+            not_for("pressure", s.pressure.is_some(), "relaxation")?;
+            not_for(
+                "pressure_tolerance",
+                s.pressure_tolerance.is_some(),
+                "relaxation",
+            )?;
+            StageKind::Relaxation {
+                walls: walls_mode(&s.walls)?,
+            }
+        }
+        "run" => {
+            not_for("pressure", s.pressure.is_some(), "run")?;
+            not_for("pressure_tolerance", s.pressure_tolerance.is_some(), "run")?;
+            not_for("max_unbalanced", s.max_unbalanced.is_some(), "run")?;
+            not_for("max_ke_ratio", s.max_ke_ratio.is_some(), "run")?;
+            not_for("max_steps", s.max_steps.is_some(), "run")?;
+            let steps = c.required(&key("steps"), s.steps, "for a run stage")?;
+            StageKind::Run {
+                steps,
+                walls: walls_mode(&s.walls)?,
+            }
+        }
+        k => {
+            return Err(c.err(
+                &key("kind"),
+                format!(
+                    "unknown stage kind \"{k}\"; allowed: \"compaction\", \"relaxation\", \"run\""
+                ),
+            ))
+        }
+    };
+    let max_unbalanced = s.max_unbalanced.unwrap_or(1e-3);
+    c.positive(&key("max_unbalanced"), max_unbalanced)?;
+    let max_ke_ratio = s.max_ke_ratio.unwrap_or(1e-3);
+    c.positive(&key("max_ke_ratio"), max_ke_ratio)?;
+    let max_steps = s.max_steps.unwrap_or(1_000_000);
+    if max_steps == 0 {
+        return Err(c.err(&key("max_steps"), "must be >= 1"));
+    }
+    let check_every = s.check_every.unwrap_or(100);
+    if check_every == 0 {
+        return Err(c.err(&key("check_every"), "must be >= 1"));
+    }
+    Ok(Stage {
+        name: s
+            .name
+            .clone()
+            .unwrap_or_else(|| format!("{}-{}", s.kind, i + 1)),
+        kind,
+        max_unbalanced,
+        max_ke_ratio,
+        max_steps,
+        check_every,
+    })
+}

@@ -1,0 +1,259 @@
+//! The input schema: what a `.in` file may contain (TOML, parsed with serde).
+//!
+//! Every struct refuses unknown keys. Units are SI. Defaults are given on each field and in
+//! `docs/input.md`, which documents every key.
+
+use serde::Deserialize;
+
+/// The whole input file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Input {
+    /// Format version of the input file. Only `1` exists.
+    pub version: u32,
+    /// Free text, echoed in the log and the output files.
+    #[serde(default)]
+    pub title: String,
+    /// The method: `"md"` (molecular dynamics). `"cd"` comes later.
+    pub method: String,
+    /// The particles: generated or read from a file.
+    pub particles: ParticlesIn,
+    /// Contact material parameters.
+    pub material: MaterialIn,
+    /// The effects the scene calls for; only these are simulated.
+    #[serde(default)]
+    pub effects: EffectsIn,
+    /// The simulation box and its boundaries.
+    #[serde(rename = "box", default)]
+    pub sbox: BoxIn,
+    /// Servo-controlled walls.
+    #[serde(default)]
+    pub walls: WallsIn,
+    /// Molecular-dynamics numerical parameters.
+    #[serde(default)]
+    pub md: MdIn,
+    /// The protocol: an ordered list of stages.
+    #[serde(rename = "stage")]
+    pub stages: Vec<StageIn>,
+    /// Output: log and saved states.
+    #[serde(default)]
+    pub output: OutputIn,
+}
+
+/// `[particles]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticlesIn {
+    /// Number of particles to generate (ignored with `file`).
+    pub count: Option<u64>,
+    /// Smallest diameter, m.
+    pub d_min: Option<f64>,
+    /// Largest diameter, m.
+    pub d_max: Option<f64>,
+    /// Diameter distribution: `"uniform"` (uniform in diameter) or `"uniform_volume"`
+    /// (each size class carries the same solid volume: pdf of d ∝ d⁻³).
+    #[serde(default = "default_distribution")]
+    pub distribution: String,
+    /// Solid density, kg/m³.
+    pub density: Option<f64>,
+    /// Seed of the random generator (PCG64) for sizes and positions.
+    #[serde(default)]
+    pub seed: u64,
+    /// Solid fraction of the generated loose packing, in (0, 0.74); random sequential
+    /// addition reaches about 0.35 at most.
+    pub solid_fraction: Option<f64>,
+    /// Box aspect ratio Lx:Ly:Lz of the generated packing.
+    #[serde(default = "default_aspect")]
+    pub aspect: [f64; 3],
+    /// Read the packing from a file instead: granmpi's HDF5 output (`.h5`) or a CSV of
+    /// `id,radius,density,x,y,z[,vx,vy,vz,wx,wy,wz]` (`.csv`). Relative to the input file.
+    pub file: Option<String>,
+    /// What to do with overlaps deeper than `max_overlap` in a read packing:
+    /// `"refuse"` (default) or `"relax"` (a capped-displacement relaxation before stage 1).
+    #[serde(default = "default_overlap")]
+    pub overlap: String,
+    /// Largest accepted initial overlap, as a fraction of the smaller radius of the pair.
+    #[serde(default = "default_max_overlap")]
+    pub max_overlap: f64,
+}
+
+/// `[material]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialIn {
+    /// Normal stiffness kn, N/m.
+    pub kn: f64,
+    /// Tangential stiffness kt, N/m (default 2/7 kn).
+    pub kt: Option<f64>,
+    /// Normal restitution coefficient e in (0, 1]; gives γn = 2ζ√(kn m*). Exclusive with `gamma_n`.
+    pub restitution: Option<f64>,
+    /// Normal damping rate γn, 1/s: force m* γn vn (LAMMPS granular convention). Exclusive with `restitution`.
+    pub gamma_n: Option<f64>,
+    /// Tangential damping rate γt, 1/s: force m* γt vt (default: half the normal damping
+    /// coefficient, as LAMMPS does).
+    pub gamma_t: Option<f64>,
+    /// Friction coefficient μ ≥ 0 (used when `effects.friction` is on).
+    pub mu: f64,
+    /// Clamp the normal force at zero, so that damping never makes a dry contact attractive
+    /// (default true; LAMMPS's gran/hooke/history does not clamp: set false to match it).
+    #[serde(default = "default_true")]
+    pub normal_clamp: bool,
+}
+
+/// `[effects]`: the physics the scene calls for.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EffectsIn {
+    /// Tangential friction (spring with history, Coulomb cap). Default true.
+    #[serde(default = "default_true")]
+    pub friction: bool,
+    /// Gravity vector, m/s², or absent for none.
+    pub gravity: Option<[f64; 3]>,
+    /// Capillary cohesion: not available yet (issue "wet granular media").
+    #[serde(default)]
+    pub cohesion: bool,
+}
+
+impl Default for EffectsIn {
+    fn default() -> Self {
+        Self {
+            friction: true,
+            gravity: None,
+            cohesion: false,
+        }
+    }
+}
+
+/// `[box]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxIn {
+    /// Boundary per axis x, y, z: `"walls"` (two servo-controlled rigid walls) or `"periodic"`.
+    #[serde(default = "default_boundaries")]
+    pub boundary: [String; 3],
+    /// Lower corner, m (required for a read packing with periodic axes; otherwise derived).
+    pub lo: Option<[f64; 3]>,
+    /// Upper corner, m.
+    pub hi: Option<[f64; 3]>,
+}
+
+impl Default for BoxIn {
+    fn default() -> Self {
+        Self {
+            boundary: default_boundaries(),
+            lo: None,
+            hi: None,
+        }
+    }
+}
+
+/// `[walls]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WallsIn {
+    /// Servo gain g in (0, 1]: each step a wall moves by g (F − pA)/K, K = kn × (its contact
+    /// count). Default 0.5 dt/tc: the stress error then decays over about 2 tc/dt steps per
+    /// (L/d), slower than a wave crosses the sample, so the servo does not oscillate.
+    pub servo_gain: Option<f64>,
+    /// Largest wall speed, m/s (default: 0.02 <d> / tc).
+    pub max_speed: Option<f64>,
+    /// Wall–particle friction coefficient (default 0: frictionless walls, so that a wall's
+    /// normal stress is the sample's stress along its axis).
+    #[serde(default)]
+    pub friction: f64,
+}
+
+impl Default for WallsIn {
+    fn default() -> Self {
+        Self {
+            servo_gain: None,
+            max_speed: None,
+            friction: 0.0,
+        }
+    }
+}
+
+/// `[md]`
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct MdIn {
+    /// Time step, s. Exclusive with `dt_fraction`.
+    pub dt: Option<f64>,
+    /// Time step as a fraction of the contact time tc (default 0.02 when `dt` is absent).
+    pub dt_fraction: Option<f64>,
+    /// Verlet skin, m (default 0.1 × d_min).
+    pub skin: Option<f64>,
+}
+
+/// One `[[stage]]` of the protocol.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageIn {
+    /// `"compaction"`, `"relaxation"` or `"run"`.
+    pub kind: String,
+    /// Name for the log (default: the kind and its index).
+    pub name: Option<String>,
+    /// Confining pressure, Pa (compaction).
+    pub pressure: Option<f64>,
+    /// Relative tolerance on every wall's stress, |σw − p| ≤ tol p (compaction; default 0.01).
+    pub pressure_tolerance: Option<f64>,
+    /// Largest unbalanced-force ratio at equilibrium (default 1e-3).
+    pub max_unbalanced: Option<f64>,
+    /// Largest ratio of translational kinetic to elastic energy at equilibrium (default 1e-3).
+    pub max_ke_ratio: Option<f64>,
+    /// Cap on the steps of an equilibrium stage (default 1,000,000); "not converged" when hit.
+    pub max_steps: Option<u64>,
+    /// Number of steps of a `run` stage.
+    pub steps: Option<u64>,
+    /// Walls during relaxation/run: `"fixed"` (default) or `"servo"` (hold the last pressure).
+    pub walls: Option<String>,
+    /// Steps between two equilibrium checks (default 100).
+    pub check_every: Option<u64>,
+}
+
+/// `[output]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputIn {
+    /// Steps between two log lines (default 1000).
+    #[serde(default = "default_log_every")]
+    pub log_every: u64,
+    /// Save a state file `stage-<k>.h5` at the end of every stage (default true); `final.h5` is always written.
+    #[serde(default = "default_true")]
+    pub save_stages: bool,
+    /// Steps between periodic state files `state-<step>.h5` (0: none).
+    #[serde(default)]
+    pub save_every: u64,
+}
+
+impl Default for OutputIn {
+    fn default() -> Self {
+        Self {
+            log_every: default_log_every(),
+            save_stages: true,
+            save_every: 0,
+        }
+    }
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_distribution() -> String {
+    "uniform".into()
+}
+fn default_aspect() -> [f64; 3] {
+    [1.0, 1.0, 1.0]
+}
+fn default_overlap() -> String {
+    "refuse".into()
+}
+fn default_max_overlap() -> f64 {
+    0.05
+}
+fn default_boundaries() -> [String; 3] {
+    ["walls".into(), "walls".into(), "walls".into()]
+}
+fn default_log_every() -> u64 {
+    1000
+}

@@ -1,0 +1,591 @@
+//! HDF5 state files: written through the MPI-IO driver with collective hyperslab writes
+//! (every rank writes its own rows), read back serially.
+//!
+//! Layout (every dataset has a `units` attribute):
+//! - root attributes: `granmpi_version`, `input` (the input text), `method`, `stage`,
+//!   `step`, `time`, `solid_fraction`, `box_lo`, `box_hi`, `periodic`, `units`,
+//!   `converged`, `wall_id_convention`;
+//! - `/particles`: `id` u64, `radius`, `density`, `position` N×3 (wrapped into the box on
+//!   periodic axes), `velocity` N×3, `angular_velocity` N×3, `stress` N×3×3, `pressure`,
+//!   `rank` (owner);
+//! - `/contacts`: `i`, `j` (ids; `j = 2^64 − 1 − w` for wall w, walls numbered x lo, x hi,
+//!   y lo, y hi, z lo, z hi), `point` M×3, `normal` M×3 (from i to j), `fn` (compressive
+//!   positive), `ft` M×3 (tangential force on i), `gap` (δn < 0: overlap), `history` M×3
+//!   (tangential spring), `rank`.
+//!
+//! A file is written under a temporary name and renamed when complete, so a killed run
+//! never leaves a partial file under the final name.
+
+use std::path::{Path, PathBuf};
+
+use hdf5::types::VarLenUnicode;
+use hdf5::{Dataset, File, Group, H5Type};
+use hdf5_sys::h5d::H5Dwrite;
+use hdf5_sys::h5p::H5FD_mpio_xfer_t;
+use hdf5_sys::h5p::{H5Pclose, H5Pcreate, H5Pset_dxpl_mpio};
+use hdf5_sys::h5s::{
+    H5S_seloper_t, H5Sclose, H5Screate_simple, H5Sselect_hyperslab, H5Sselect_none,
+};
+use mpi::topology::SimpleCommunicator;
+use mpi::traits::*;
+
+/// An I/O failure, with the file it concerns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IoError {
+    /// The file.
+    pub file: PathBuf,
+    /// What went wrong.
+    pub message: String,
+}
+
+impl std::fmt::Display for IoError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.file.display(), self.message)
+    }
+}
+
+impl std::error::Error for IoError {}
+
+/// Root attributes of a state file.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Meta {
+    /// granmpi version.
+    pub version: String,
+    /// Input text.
+    pub input: String,
+    /// Method name.
+    pub method: String,
+    /// Stage name.
+    pub stage: String,
+    /// Step.
+    pub step: u64,
+    /// Time, s.
+    pub time: f64,
+    /// Solid fraction.
+    pub solid_fraction: f64,
+    /// Box lower corner.
+    pub box_lo: [f64; 3],
+    /// Box upper corner.
+    pub box_hi: [f64; 3],
+    /// Periodic axes.
+    pub periodic: [bool; 3],
+    /// Whether every stage so far reached its equilibrium criteria.
+    pub converged: bool,
+}
+
+/// Particle rows (this rank's).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ParticleRows {
+    /// Ids.
+    pub id: Vec<u64>,
+    /// Radii, m.
+    pub radius: Vec<f64>,
+    /// Densities, kg/m³.
+    pub density: Vec<f64>,
+    /// Positions, m.
+    pub position: Vec<[f64; 3]>,
+    /// Velocities, m/s.
+    pub velocity: Vec<[f64; 3]>,
+    /// Angular velocities, rad/s.
+    pub angular_velocity: Vec<[f64; 3]>,
+    /// Particle stresses, Pa (row-major 3×3).
+    pub stress: Vec<[f64; 9]>,
+    /// Particle pressures, Pa.
+    pub pressure: Vec<f64>,
+}
+
+/// Contact rows (this rank's; each contact on exactly one rank).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ContactRows {
+    /// First id.
+    pub i: Vec<u64>,
+    /// Second id (or wall id).
+    pub j: Vec<u64>,
+    /// Contact points, m.
+    pub point: Vec<[f64; 3]>,
+    /// Unit normals from i to j.
+    pub normal: Vec<[f64; 3]>,
+    /// Compressive normal force, N.
+    pub fnormal: Vec<f64>,
+    /// Tangential force on i, N.
+    pub ft: Vec<[f64; 3]>,
+    /// Gap, m.
+    pub gap: Vec<f64>,
+    /// Tangential spring history, m.
+    pub history: Vec<[f64; 3]>,
+}
+
+/// A whole state file's content.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct State {
+    /// Root attributes.
+    pub meta: Meta,
+    /// Particles.
+    pub particles: ParticleRows,
+    /// Contacts.
+    pub contacts: ContactRows,
+    /// Owner rank of each particle row (read back only).
+    pub particle_rank: Vec<u32>,
+}
+
+/// Which driver writes the file.
+pub enum Driver<'a> {
+    /// MPI-IO with collective writes on this communicator.
+    Mpi(&'a SimpleCommunicator),
+    /// The default serial driver (unit tests without MPI).
+    Serial,
+}
+
+fn err(file: &Path, e: impl std::fmt::Display) -> IoError {
+    IoError {
+        file: file.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// The temporary name a file is written under.
+pub fn partial_name(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.partial"))
+}
+
+/// Writes a state file (collective over the driver's ranks): temporary name, then rename.
+pub fn write_state(path: &Path, s: &State, driver: Driver) -> Result<(), IoError> {
+    let tmp = partial_name(path);
+    let rank = match &driver {
+        Driver::Mpi(c) => c.rank() as u32,
+        Driver::Serial => 0,
+    };
+    let res = write_inner(&tmp, s, &driver, rank);
+    if let Driver::Mpi(c) = &driver {
+        c.barrier();
+    }
+    match res {
+        Ok(()) => {
+            if rank == 0 {
+                std::fs::rename(&tmp, path)
+                    .map_err(|e| err(path, format!("cannot rename the finished file: {e}")))?;
+            }
+            if let Driver::Mpi(c) = &driver {
+                c.barrier();
+            }
+            Ok(())
+        }
+        Err(e) => {
+            if rank == 0 {
+                let _ = std::fs::remove_file(&tmp);
+            }
+            Err(IoError {
+                file: path.to_path_buf(),
+                message: e.message,
+            })
+        }
+    }
+}
+
+/// Offsets of this rank's rows and the total, from every rank's count.
+fn layout(driver: &Driver, n: usize) -> (usize, usize) {
+    match driver {
+        Driver::Serial => (0, n),
+        Driver::Mpi(c) => {
+            let mut all = vec![0u64; c.size() as usize];
+            c.all_gather_into(&(n as u64), &mut all[..]);
+            let r = c.rank() as usize;
+            (
+                all[..r].iter().sum::<u64>() as usize,
+                all.iter().sum::<u64>() as usize,
+            )
+        }
+    }
+}
+
+fn write_inner(tmp: &Path, s: &State, driver: &Driver, rank: u32) -> Result<(), IoError> {
+    let e = |x: hdf5::Error| err(tmp, x);
+    let file = match driver {
+        Driver::Mpi(c) => {
+            let raw = c.as_raw();
+            File::with_options()
+                .with_fapl(|p| p.mpio(raw, None))
+                .create(tmp)
+                .map_err(e)?
+        }
+        Driver::Serial => File::create(tmp).map_err(e)?,
+    };
+    let collective = matches!(driver, Driver::Mpi(_));
+    let m = &s.meta;
+    str_attr(&file, "granmpi_version", &m.version).map_err(e)?;
+    str_attr(&file, "input", &m.input).map_err(e)?;
+    str_attr(&file, "method", &m.method).map_err(e)?;
+    str_attr(&file, "stage", &m.stage).map_err(e)?;
+    str_attr(&file, "units", "SI: m, kg, s, N, Pa").map_err(e)?;
+    str_attr(&file, "wall_id_convention", "contact j = 18446744073709551615 - w for wall w: 0 x lo, 1 x hi, 2 y lo, 3 y hi, 4 z lo, 5 z hi").map_err(e)?;
+    file.new_attr::<u64>()
+        .create("step")
+        .and_then(|a| a.write_scalar(&m.step))
+        .map_err(e)?;
+    file.new_attr::<f64>()
+        .create("time")
+        .and_then(|a| a.write_scalar(&m.time))
+        .map_err(e)?;
+    file.new_attr::<f64>()
+        .create("solid_fraction")
+        .and_then(|a| a.write_scalar(&m.solid_fraction))
+        .map_err(e)?;
+    file.new_attr::<u8>()
+        .create("converged")
+        .and_then(|a| a.write_scalar(&(m.converged as u8)))
+        .map_err(e)?;
+    file.new_attr::<f64>()
+        .shape(3)
+        .create("box_lo")
+        .and_then(|a| a.write(&m.box_lo[..]))
+        .map_err(e)?;
+    file.new_attr::<f64>()
+        .shape(3)
+        .create("box_hi")
+        .and_then(|a| a.write(&m.box_hi[..]))
+        .map_err(e)?;
+    let per: Vec<u8> = m.periodic.iter().map(|&b| b as u8).collect();
+    file.new_attr::<u8>()
+        .shape(3)
+        .create("periodic")
+        .and_then(|a| a.write(&per[..]))
+        .map_err(e)?;
+
+    write_groups(&file, s, driver, rank, collective, tmp)?;
+    file.close().map_err(e)?;
+    Ok(())
+}
+
+/// The two groups; every handle is dropped on return, before the file is closed.
+fn write_groups(
+    file: &File,
+    s: &State,
+    driver: &Driver,
+    rank: u32,
+    collective: bool,
+    tmp: &Path,
+) -> Result<(), IoError> {
+    let e = |x: hdf5::Error| err(tmp, x);
+    let p = &s.particles;
+    let g = file.create_group("particles").map_err(e)?;
+    let (off, tot) = layout(driver, p.id.len());
+    let ranks = vec![rank; p.id.len()];
+    let w = Rows {
+        group: &g,
+        off,
+        tot,
+        collective,
+        file: tmp,
+    };
+    w.put("id", &p.id, 1, "1")?;
+    w.put("radius", &p.radius, 1, "m")?;
+    w.put("density", &p.density, 1, "kg/m^3")?;
+    w.put("position", flat3(&p.position), 3, "m")?;
+    w.put("velocity", flat3(&p.velocity), 3, "m/s")?;
+    w.put("angular_velocity", flat3(&p.angular_velocity), 3, "rad/s")?;
+    w.put("stress", flat9(&p.stress), 9, "Pa")?;
+    w.put("pressure", &p.pressure, 1, "Pa")?;
+    w.put("rank", &ranks, 1, "1")?;
+
+    let c = &s.contacts;
+    let g = file.create_group("contacts").map_err(e)?;
+    let (off, tot) = layout(driver, c.i.len());
+    let ranks = vec![rank; c.i.len()];
+    let w = Rows {
+        group: &g,
+        off,
+        tot,
+        collective,
+        file: tmp,
+    };
+    w.put("i", &c.i, 1, "1")?;
+    w.put("j", &c.j, 1, "1")?;
+    w.put("point", flat3(&c.point), 3, "m")?;
+    w.put("normal", flat3(&c.normal), 3, "1")?;
+    w.put("fn", &c.fnormal, 1, "N")?;
+    w.put("ft", flat3(&c.ft), 3, "N")?;
+    w.put("gap", &c.gap, 1, "m")?;
+    w.put("history", flat3(&c.history), 3, "m")?;
+    w.put("rank", &ranks, 1, "1")?;
+    Ok(())
+}
+
+fn flat3(v: &[[f64; 3]]) -> &[f64] {
+    // SAFETY: [f64; 3] is three contiguous f64 with no padding.
+    unsafe { std::slice::from_raw_parts(v.as_ptr() as *const f64, v.len() * 3) }
+}
+
+fn flat9(v: &[[f64; 9]]) -> &[f64] {
+    // SAFETY: as above.
+    unsafe { std::slice::from_raw_parts(v.as_ptr() as *const f64, v.len() * 9) }
+}
+
+fn str_attr(loc: &hdf5::Location, name: &str, v: &str) -> hdf5::Result<()> {
+    let s: VarLenUnicode = v
+        .parse()
+        .map_err(|e: hdf5::types::StringError| hdf5::Error::from(e.to_string().as_str()))?;
+    loc.new_attr::<VarLenUnicode>()
+        .create(name)?
+        .write_scalar(&s)
+}
+
+struct Rows<'a> {
+    group: &'a Group,
+    off: usize,
+    tot: usize,
+    collective: bool,
+    file: &'a Path,
+}
+
+impl Rows<'_> {
+    /// Creates `name` with `tot` rows of `width` values and writes this rank's rows at `off`.
+    fn put<T: H5Type>(
+        &self,
+        name: &str,
+        data: &[T],
+        width: usize,
+        units: &str,
+    ) -> Result<(), IoError> {
+        let e = |x: hdf5::Error| err(self.file, format!("dataset {name}: {x}"));
+        let shape: Vec<usize> = match width {
+            1 => vec![self.tot],
+            9 => vec![self.tot, 3, 3],
+            w => vec![self.tot, w],
+        };
+        let ds = self
+            .group
+            .new_dataset::<T>()
+            .shape(shape.clone())
+            .create(name)
+            .map_err(e)?;
+        str_attr(&ds, "units", units).map_err(e)?;
+        collective_write(&ds, data, self.off, &shape, self.collective).map_err(e)
+    }
+}
+
+/// Writes `data` (this rank's rows, flattened) at row `off` of `ds`; every rank calls it,
+/// a rank with no rows selects nothing.
+fn collective_write<T: H5Type>(
+    ds: &Dataset,
+    data: &[T],
+    off: usize,
+    shape: &[usize],
+    collective: bool,
+) -> hdf5::Result<()> {
+    let width: usize = shape[1..].iter().product();
+    let rows = data.len() / width.max(1);
+    let dtype = hdf5::Datatype::from_type::<T>()?;
+    let fspace = ds.space()?;
+    unsafe {
+        let nd = shape.len();
+        let mut start = vec![0u64; nd];
+        let mut count: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
+        start[0] = off as u64;
+        count[0] = rows as u64;
+        let fid = hdf5_sys::h5s::H5Scopy(fspace.id());
+        let mem_dims = [data.len().max(1) as u64];
+        let mid = H5Screate_simple(1, mem_dims.as_ptr(), std::ptr::null());
+        if rows == 0 {
+            H5Sselect_none(fid);
+            H5Sselect_none(mid);
+        } else {
+            H5Sselect_hyperslab(
+                fid,
+                H5S_seloper_t::H5S_SELECT_SET,
+                start.as_ptr(),
+                std::ptr::null(),
+                count.as_ptr(),
+                std::ptr::null(),
+            );
+        }
+        let dxpl = H5Pcreate(*hdf5::globals::H5P_DATASET_XFER);
+        if collective {
+            H5Pset_dxpl_mpio(dxpl, H5FD_mpio_xfer_t::H5FD_MPIO_COLLECTIVE);
+        }
+        let empty: [T; 0] = [];
+        let ptr = if data.is_empty() {
+            empty.as_ptr()
+        } else {
+            data.as_ptr()
+        };
+        let rc = H5Dwrite(ds.id(), dtype.id(), mid, fid, dxpl, ptr.cast());
+        H5Pclose(dxpl);
+        H5Sclose(mid);
+        H5Sclose(fid);
+        if rc < 0 {
+            return Err(hdf5::Error::from("H5Dwrite failed"));
+        }
+    }
+    Ok(())
+}
+
+/// Reads a state file (any driver wrote it; read serially).
+pub fn read_state(path: &Path) -> Result<State, IoError> {
+    let e = |x: hdf5::Error| err(path, x);
+    let file = File::open(path).map_err(e)?;
+    let sattr = |n: &str| -> Result<String, IoError> {
+        Ok(file
+            .attr(n)
+            .and_then(|a| a.read_scalar::<VarLenUnicode>())
+            .map_err(|x| err(path, format!("attribute {n}: {x}")))?
+            .to_string())
+    };
+    let arr3 = |n: &str| -> Result<[f64; 3], IoError> {
+        let v = file
+            .attr(n)
+            .and_then(|a| a.read_raw::<f64>())
+            .map_err(|x| err(path, format!("attribute {n}: {x}")))?;
+        v.try_into()
+            .map_err(|_| err(path, format!("attribute {n} must hold 3 values")))
+    };
+    let per = file
+        .attr("periodic")
+        .and_then(|a| a.read_raw::<u8>())
+        .map_err(e)?;
+    let meta = Meta {
+        version: sattr("granmpi_version")?,
+        input: sattr("input")?,
+        method: sattr("method")?,
+        stage: sattr("stage")?,
+        step: file.attr("step").and_then(|a| a.read_scalar()).map_err(e)?,
+        time: file.attr("time").and_then(|a| a.read_scalar()).map_err(e)?,
+        solid_fraction: file
+            .attr("solid_fraction")
+            .and_then(|a| a.read_scalar())
+            .map_err(e)?,
+        box_lo: arr3("box_lo")?,
+        box_hi: arr3("box_hi")?,
+        periodic: [
+            per.first() == Some(&1),
+            per.get(1) == Some(&1),
+            per.get(2) == Some(&1),
+        ],
+        converged: file
+            .attr("converged")
+            .and_then(|a| a.read_scalar::<u8>())
+            .map_err(e)?
+            != 0,
+    };
+    let g = file.group("particles").map_err(e)?;
+    let rd = |g: &Group, n: &str| -> Result<Vec<f64>, IoError> {
+        g.dataset(n)
+            .and_then(|d| d.read_raw::<f64>())
+            .map_err(|x| err(path, format!("dataset {n}: {x}")))
+    };
+    let rdu = |g: &Group, n: &str| -> Result<Vec<u64>, IoError> {
+        g.dataset(n)
+            .and_then(|d| d.read_raw::<u64>())
+            .map_err(|x| err(path, format!("dataset {n}: {x}")))
+    };
+    let particles = ParticleRows {
+        id: rdu(&g, "id")?,
+        radius: rd(&g, "radius")?,
+        density: rd(&g, "density")?,
+        position: chunks3(rd(&g, "position")?),
+        velocity: chunks3(rd(&g, "velocity")?),
+        angular_velocity: chunks3(rd(&g, "angular_velocity")?),
+        stress: rd(&g, "stress")?
+            .chunks_exact(9)
+            .map(|c| c.try_into().unwrap())
+            .collect(),
+        pressure: rd(&g, "pressure")?,
+    };
+    let particle_rank = g
+        .dataset("rank")
+        .and_then(|d| d.read_raw::<u32>())
+        .map_err(e)?;
+    let g = file.group("contacts").map_err(e)?;
+    let contacts = ContactRows {
+        i: rdu(&g, "i")?,
+        j: rdu(&g, "j")?,
+        point: chunks3(rd(&g, "point")?),
+        normal: chunks3(rd(&g, "normal")?),
+        fnormal: rd(&g, "fn")?,
+        ft: chunks3(rd(&g, "ft")?),
+        gap: rd(&g, "gap")?,
+        history: chunks3(rd(&g, "history")?),
+    };
+    let n = particles.id.len();
+    if [
+        particles.radius.len(),
+        particles.position.len(),
+        particles.velocity.len(),
+        particles.density.len(),
+    ]
+    .iter()
+    .any(|&l| l != n)
+    {
+        return Err(err(path, "the /particles datasets have different lengths"));
+    }
+    Ok(State {
+        meta,
+        particles,
+        contacts,
+        particle_rank,
+    })
+}
+
+fn chunks3(v: Vec<f64>) -> Vec<[f64; 3]> {
+    v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_serial_driver() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.h5");
+        let mut s = State::default();
+        s.meta = Meta {
+            version: "x".into(),
+            input: "a = 1\n".into(),
+            method: "md".into(),
+            stage: "st".into(),
+            step: 7,
+            time: 1.5,
+            solid_fraction: 0.6,
+            box_lo: [0.0; 3],
+            box_hi: [1.0, 2.0, 3.0],
+            periodic: [true, false, true],
+            converged: true,
+        };
+        s.particles = ParticleRows {
+            id: vec![3, 1],
+            radius: vec![0.1, 0.2],
+            density: vec![1.0, 2.0],
+            position: vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]],
+            velocity: vec![[0.5; 3], [0.25; 3]],
+            angular_velocity: vec![[0.0; 3], [1.0; 3]],
+            stress: vec![[1.0; 9], [2.0; 9]],
+            pressure: vec![1.0, 2.0],
+        };
+        s.contacts = ContactRows {
+            i: vec![1],
+            j: vec![u64::MAX],
+            point: vec![[0.0; 3]],
+            normal: vec![[1.0, 0.0, 0.0]],
+            fnormal: vec![2.0],
+            ft: vec![[0.0, 0.1, 0.0]],
+            gap: vec![-1e-6],
+            history: vec![[0.0; 3]],
+        };
+        write_state(&path, &s, Driver::Serial).unwrap();
+        assert!(!partial_name(&path).exists());
+        let r = read_state(&path).unwrap();
+        assert_eq!(r.meta, s.meta);
+        assert_eq!(r.particles, s.particles);
+        assert_eq!(r.contacts, s.contacts);
+        assert_eq!(r.particle_rank, vec![0, 0]);
+        // empty contact table
+        let mut e = s.clone();
+        e.contacts = ContactRows::default();
+        write_state(&path, &e, Driver::Serial).unwrap();
+        assert_eq!(read_state(&path).unwrap().contacts, ContactRows::default());
+    }
+}

@@ -1,0 +1,663 @@
+//! Molecular dynamics: explicit velocity-Verlet stepping of soft frictional spheres.
+//!
+//! One step, LAMMPS `verlet.cpp` style, one function and one timer each:
+//! 1. [`Md::initial_integrate`]: half kick, drift, largest displacement since the last build;
+//! 2. walls move (servo velocity of the previous step);
+//! 3. [`Md::rebuild`] when the displacement calls for it (sort by cell, pairs, histories);
+//! 4. [`Md::pair_forces`] and [`Md::wall_forces`]: each contact once, into the contact lists;
+//! 5. [`Md::gather_and_kick`]: each particle sums its contacts in partner-id order, then the
+//!    second half kick;
+//! 6. [`Md::wall_reduce`]: exact global wall forces, servo update.
+
+pub mod kernel;
+
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+
+use crate::domain::{Comm, SimBox};
+use crate::exact::ExactSum;
+use crate::laws::{NormalLaw, TangentialLaw};
+use crate::neighbor::{self, CellGrid, Gather, PairList, WallList, AS_A, AS_B};
+use crate::particles::{Particles, V3};
+use crate::walls::Walls;
+
+/// Seconds spent per stage of the step.
+#[derive(Debug, Clone, Default)]
+pub struct Timers {
+    /// Integration (both halves' particle passes except the gather).
+    pub integrate: Duration,
+    /// Neighbour rebuilds.
+    pub neighbor: Duration,
+    /// Pair forces.
+    pub pairs: Duration,
+    /// Wall forces and servo.
+    pub walls: Duration,
+    /// Gather and second half kick.
+    pub gather: Duration,
+    /// Statistics and reductions.
+    pub stats: Duration,
+    /// Output files.
+    pub output: Duration,
+}
+
+impl Timers {
+    /// (name, seconds) rows.
+    pub fn rows(&self) -> Vec<(&'static str, f64)> {
+        vec![
+            ("integrate", self.integrate.as_secs_f64()),
+            ("neighbor", self.neighbor.as_secs_f64()),
+            ("pair forces", self.pairs.as_secs_f64()),
+            ("walls", self.walls.as_secs_f64()),
+            ("gather+kick", self.gather.as_secs_f64()),
+            ("stats", self.stats.as_secs_f64()),
+            ("output", self.output.as_secs_f64()),
+        ]
+    }
+}
+
+/// A run-ending condition found during a step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepError {
+    /// A particle's state became non-finite.
+    NonFinite {
+        /// Particle id.
+        id: u64,
+        /// Step.
+        step: u64,
+        /// Its position.
+        position: V3,
+    },
+    /// A particle's centre crossed a wall.
+    Escaped {
+        /// Particle id.
+        id: u64,
+        /// Step.
+        step: u64,
+        /// Its position.
+        position: V3,
+        /// Wall index.
+        wall: usize,
+    },
+    /// The neighbour grid could not be built.
+    Grid(String),
+}
+
+impl std::fmt::Display for StepError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StepError::NonFinite { id, step, position } => write!(
+                f,
+                "particle {id} has a non-finite force or velocity at step {step} (position {:?}); the time step may be too large for the contact stiffness",
+                position.as_slice()
+            ),
+            StepError::Escaped { id, step, position, wall } => write!(
+                f,
+                "particle {id} escaped through wall {wall} ({}) at step {step}, position {:?}",
+                ["x lo", "x hi", "y lo", "y hi", "z lo", "z hi"][*wall],
+                position.as_slice()
+            ),
+            StepError::Grid(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+/// Global statistics of the current state.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Stats {
+    /// Number of particles.
+    pub n: u64,
+    /// Touching particle pairs.
+    pub pair_contacts: u64,
+    /// Touching wall contacts.
+    pub wall_contacts: u64,
+    /// Kinetic energy (translation and rotation), J.
+    pub ke: f64,
+    /// Translational kinetic energy, J.
+    pub ke_trans: f64,
+    /// Elastic energy, J.
+    pub elastic: f64,
+    /// Mean |net force| over particles / mean |contact force| over contacts.
+    pub unbalanced: f64,
+    /// Coordination number 2 Nc / N.
+    pub coordination: f64,
+    /// Solid fraction.
+    pub solid_fraction: f64,
+    /// Mean active-wall stress, Pa.
+    pub wall_pressure: f64,
+    /// Mean stress Σ V_i p_i / V from the contact virial, wall contacts included, Pa.
+    pub virial_pressure: f64,
+}
+
+impl Stats {
+    /// Translational kinetic over elastic energy (infinite with no stored energy). Rotation
+    /// is left out: a rattler spinning without contacts keeps its energy forever (no rolling
+    /// resistance), yet does not disturb the statics.
+    pub fn ke_ratio(&self) -> f64 {
+        if self.elastic > 0.0 {
+            self.ke_trans / self.elastic
+        } else if self.ke_trans == 0.0 {
+            0.0
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// The MD system: state plus scratch memory.
+#[derive(Debug, Clone)]
+pub struct Md<N: NormalLaw, T: TangentialLaw> {
+    /// Particles.
+    pub p: Particles,
+    /// Box.
+    pub sbox: SimBox,
+    /// Walls.
+    pub walls: Walls,
+    /// Normal law.
+    pub normal: N,
+    /// Tangential law.
+    pub tangential: T,
+    /// Tangential law of wall contacts (its own friction coefficient).
+    pub wall_tangential: T,
+    /// Gravity, m/s² (None: off).
+    pub gravity: Option<V3>,
+    /// Time step, s.
+    pub dt: f64,
+    /// Verlet skin, m.
+    pub skin: f64,
+    /// Steps done.
+    pub step: u64,
+    /// Simulated time, s.
+    pub time: f64,
+    /// Pair list.
+    pub pairs: PairList<T::History>,
+    /// Wall list.
+    pub wl: WallList<T::History>,
+    /// Gather lists.
+    pub gather: Gather,
+    /// Timers.
+    pub timers: Timers,
+    /// Number of rebuilds.
+    pub rebuilds: u64,
+    grid: CellGrid,
+    x_build: Vec<V3>,
+    wall_disp: f64,
+    old_pairs: Vec<((u64, u64), T::History)>,
+    old_walls: Vec<((u64, u64), T::History)>,
+    wall_acc: Vec<ExactSum>,
+}
+
+impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
+    /// A system ready to step (forces of the initial state computed).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        p: Particles,
+        sbox: SimBox,
+        walls: Walls,
+        normal: N,
+        tangential: T,
+        gravity: Option<V3>,
+        dt: f64,
+        skin: f64,
+    ) -> Self {
+        Self {
+            p,
+            sbox,
+            walls,
+            normal,
+            tangential,
+            wall_tangential: tangential,
+            gravity,
+            dt,
+            skin,
+            step: 0,
+            time: 0.0,
+            pairs: PairList::default(),
+            wl: WallList::default(),
+            gather: Gather::default(),
+            timers: Timers::default(),
+            rebuilds: 0,
+            grid: CellGrid::default(),
+            x_build: Vec::new(),
+            wall_disp: 0.0,
+            old_pairs: Vec::new(),
+            old_walls: Vec::new(),
+            wall_acc: vec![ExactSum::new(); 12],
+        }
+    }
+
+    /// Builds the lists and computes the forces of the current state (LAMMPS `setup`).
+    pub fn setup(&mut self, comm: &dyn Comm) -> Result<(), StepError> {
+        self.rebuild()?;
+        self.pair_forces();
+        self.wall_forces();
+        self.gather_and_kick(false);
+        self.wall_reduce(comm);
+        Ok(())
+    }
+
+    /// One time step.
+    pub fn step(&mut self, comm: &dyn Comm) -> Result<(), StepError> {
+        let t = Instant::now();
+        let d2 = self.initial_integrate();
+        self.timers.integrate += t.elapsed();
+        if !d2.is_finite() {
+            return Err(self.non_finite_error());
+        }
+        let wd = self.walls.advance(&mut self.sbox, self.dt);
+        self.wall_disp += wd;
+        let dmax = comm.max_f64(d2).sqrt();
+        self.step += 1;
+        self.time += self.dt;
+        if 2.0 * dmax > self.skin || dmax + self.wall_disp > self.skin {
+            self.rebuild()?;
+        }
+        self.pair_forces();
+        self.wall_forces();
+        self.gather_and_kick(true);
+        self.wall_reduce(comm);
+        Ok(())
+    }
+
+    fn non_finite_error(&self) -> StepError {
+        let i = (0..self.p.len())
+            .find(|&i| {
+                !(self.p.x[i].iter().all(|c| c.is_finite())
+                    && self.p.v[i].iter().all(|c| c.is_finite())
+                    && self.p.f[i].iter().all(|c| c.is_finite()))
+            })
+            .unwrap_or(0);
+        StepError::NonFinite {
+            id: self.p.id[i],
+            step: self.step,
+            position: self.p.x[i],
+        }
+    }
+
+    /// First half kick and drift; returns the largest squared displacement since the last
+    /// build (infinite if any state is non-finite).
+    pub fn initial_integrate(&mut self) -> f64 {
+        let dt = self.dt;
+        let h = 0.5 * dt;
+        let p = &mut self.p;
+        p.x.par_iter_mut()
+            .zip(p.v.par_iter_mut())
+            .zip(p.w.par_iter_mut())
+            .zip(p.f.par_iter())
+            .zip(p.t.par_iter())
+            .zip(p.inv_mass.par_iter())
+            .zip(p.inv_inertia.par_iter())
+            .zip(self.x_build.par_iter())
+            .with_min_len(2048)
+            .map(|(((((((x, v), w), f), t), im), ii), xb)| {
+                *v += f * (h * im);
+                *x += *v * dt;
+                *w += t * (h * ii);
+                let d2 = (*x - xb).norm_squared();
+                if d2.is_finite()
+                    && v.iter().all(|c| c.is_finite())
+                    && w.iter().all(|c| c.is_finite())
+                {
+                    d2
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .reduce(|| 0.0, f64::max)
+    }
+
+    /// Rebuilds the cell grid, sorts particles by cell, rebuilds the pair and wall lists and
+    /// carries the contact histories over by id.
+    pub fn rebuild(&mut self) -> Result<(), StepError> {
+        let t = Instant::now();
+        self.check_escape()?;
+        // Save the live histories by id.
+        self.old_pairs.clear();
+        for k in 0..self.pairs.a.len() {
+            let h = self.pairs.hist[k];
+            if h != T::History::default() {
+                let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
+                self.old_pairs.push(((self.p.id[a], self.p.id[b]), h));
+            }
+        }
+        self.old_walls.clear();
+        for k in 0..self.wl.p.len() {
+            let h = self.wl.hist[k];
+            if h != T::History::default() {
+                self.old_walls.push((
+                    (self.p.id[self.wl.p[k] as usize], self.wl.wall[k] as u64),
+                    h,
+                ));
+            }
+        }
+        let rmax = self.p.radius_range().1;
+        let (mn, mx) = self.p.x.iter().fold(
+            (V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY)),
+            |(a, b), x| (a.inf(x), b.sup(x)),
+        );
+        let (mn, mx) = if self.p.is_empty() {
+            (self.sbox.lo, self.sbox.hi)
+        } else {
+            (mn, mx)
+        };
+        self.grid
+            .setup(&self.sbox, 2.0 * rmax + self.skin, &mn, &mx)
+            .map_err(|e| StepError::Grid(e.0))?;
+        let perm = self.grid.sort_order(&self.p, &self.sbox);
+        self.p.permute(&perm);
+        neighbor::build_pairs(&self.grid, &self.p, &self.sbox, self.skin, &mut self.pairs);
+        neighbor::carry_history(&mut self.old_pairs, &self.p, &mut self.pairs);
+        neighbor::build_walls(&self.p, &self.sbox, self.skin, &mut self.wl);
+        self.old_walls.sort_unstable_by_key(|e| e.0);
+        for k in 0..self.wl.p.len() {
+            let key = (self.p.id[self.wl.p[k] as usize], self.wl.wall[k] as u64);
+            if let Ok(i) = self.old_walls.binary_search_by_key(&key, |e| e.0) {
+                self.wl.hist[k] = self.old_walls[i].1;
+            }
+        }
+        neighbor::build_gather(&self.p, &self.pairs, &self.wl, &mut self.gather);
+        self.x_build.clear();
+        self.x_build.extend_from_slice(&self.p.x);
+        self.wall_disp = 0.0;
+        self.rebuilds += 1;
+        self.timers.neighbor += t.elapsed();
+        Ok(())
+    }
+
+    fn check_escape(&self) -> Result<(), StepError> {
+        for i in 0..self.p.len() {
+            let x = self.p.x[i];
+            if !x.iter().all(|c| c.is_finite()) {
+                return Err(StepError::NonFinite {
+                    id: self.p.id[i],
+                    step: self.step,
+                    position: x,
+                });
+            }
+            for k in 0..3 {
+                if self.sbox.periodic[k] {
+                    continue;
+                }
+                if x[k] < self.sbox.lo[k] || x[k] > self.sbox.hi[k] {
+                    let wall = 2 * k + (x[k] > self.sbox.hi[k]) as usize;
+                    return Err(StepError::Escaped {
+                        id: self.p.id[i],
+                        step: self.step,
+                        position: x,
+                        wall,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every pair of the list once: force and n × ft into the list, history updated.
+    pub fn pair_forces(&mut self) {
+        let t = Instant::now();
+        let (normal, tang, dt) = (self.normal, self.tangential, self.dt);
+        let p = &self.p;
+        let (a, b, shift) = (&self.pairs.a, &self.pairs.b, &self.pairs.shift);
+        self.pairs
+            .hist
+            .par_iter_mut()
+            .zip(self.pairs.force.par_iter_mut())
+            .zip(self.pairs.ntf.par_iter_mut())
+            .enumerate()
+            .with_min_len(4096)
+            .for_each(|(k, ((h, f), ntf))| {
+                let (ia, ib) = (a[k] as usize, b[k] as usize);
+                let d = (p.x[ib] - p.x[ia]) + shift[k];
+                let r2 = d.norm_squared();
+                let rs = p.radius[ia] + p.radius[ib];
+                if r2 >= rs * rs {
+                    *f = V3::zeros();
+                    *ntf = V3::zeros();
+                    *h = T::History::default();
+                    return;
+                }
+                let r = r2.sqrt();
+                let n = d / r;
+                let (ma, mb) = (p.mass[ia], p.mass[ib]);
+                let meff = ma * mb / (ma + mb);
+                let wsum = p.w[ia] * p.radius[ia] + p.w[ib] * p.radius[ib];
+                let vrel = p.v[ib] - p.v[ia] - wsum.cross(&n);
+                let out = kernel::contact(&normal, &tang, h, n, rs - r, vrel, meff, dt);
+                *f = out.force;
+                *ntf = out.ntf;
+            });
+        self.timers.pairs += t.elapsed();
+    }
+
+    /// Every wall contact once.
+    pub fn wall_forces(&mut self) {
+        let t = Instant::now();
+        let (normal, tang, dt) = (self.normal, self.wall_tangential, self.dt);
+        let p = &self.p;
+        let sbox = &self.sbox;
+        let vel = self.walls.vel;
+        for k in 0..self.wl.p.len() {
+            let i = self.wl.p[k] as usize;
+            let w = self.wl.wall[k] as usize;
+            let ax = w / 2;
+            let h = if w % 2 == 0 {
+                p.x[i][ax] - sbox.lo[ax]
+            } else {
+                sbox.hi[ax] - p.x[i][ax]
+            };
+            let ov = p.radius[i] - h;
+            if ov <= 0.0 {
+                self.wl.force[k] = V3::zeros();
+                self.wl.ntf[k] = V3::zeros();
+                self.wl.fnormal[k] = 0.0;
+                self.wl.hist[k] = T::History::default();
+                continue;
+            }
+            let mut n = V3::zeros();
+            n[ax] = if w % 2 == 0 { -1.0 } else { 1.0 };
+            let mut vw = V3::zeros();
+            vw[ax] = vel[w];
+            let vrel = vw - p.v[i] - (p.w[i] * p.radius[i]).cross(&n);
+            let out = kernel::contact(
+                &normal,
+                &tang,
+                &mut self.wl.hist[k],
+                n,
+                ov,
+                vrel,
+                p.mass[i],
+                dt,
+            );
+            self.wl.force[k] = out.force;
+            self.wl.ntf[k] = out.ntf;
+            self.wl.fnormal[k] = out.fnormal;
+        }
+        self.timers.walls += t.elapsed();
+    }
+
+    /// Each particle sums its contacts in partner-id order; then, if `kick`, the second half
+    /// kick.
+    pub fn gather_and_kick(&mut self, kick: bool) {
+        let t = Instant::now();
+        let h = 0.5 * self.dt;
+        let g = self.gravity;
+        let p = &mut self.p;
+        let (start, entries) = (&self.gather.start, &self.gather.entries);
+        let (pf, pn) = (&self.pairs.force, &self.pairs.ntf);
+        let (wf, wn) = (&self.wl.force, &self.wl.ntf);
+        p.f.par_iter_mut()
+            .zip(p.t.par_iter_mut())
+            .zip(p.v.par_iter_mut())
+            .zip(p.w.par_iter_mut())
+            .zip(p.mass.par_iter())
+            .zip(p.inv_inertia.par_iter())
+            .zip(p.radius.par_iter())
+            .enumerate()
+            .with_min_len(2048)
+            .for_each(|(i, ((((((f, t), v), w), m), ii), r))| {
+                let mut fs = V3::zeros();
+                let mut ts = V3::zeros();
+                for &e in &entries[start[i] as usize..start[i + 1] as usize] {
+                    let k = (e >> 2) as usize;
+                    match e & 3 {
+                        AS_A => {
+                            fs += pf[k];
+                            ts += pn[k];
+                        }
+                        AS_B => {
+                            fs -= pf[k];
+                            ts += pn[k];
+                        }
+                        _ => {
+                            fs += wf[k];
+                            ts += wn[k];
+                        }
+                    }
+                }
+                if let Some(g) = g {
+                    fs += g * *m;
+                }
+                *f = fs;
+                *t = ts * *r;
+                if kick {
+                    *v += fs * (h / *m);
+                    *w += *t * (h * ii);
+                }
+            });
+        self.timers.gather += t.elapsed();
+    }
+
+    /// Exact global wall forces and contact counts, then the servo velocities.
+    pub fn wall_reduce(&mut self, comm: &dyn Comm) {
+        let t = Instant::now();
+        for a in self.wall_acc.iter_mut() {
+            *a = ExactSum::new();
+        }
+        let mut counts = [0u64; 6];
+        for k in 0..self.wl.p.len() {
+            let fnorm = self.wl.fnormal[k];
+            if self.wl.force[k] != V3::zeros() || fnorm != 0.0 {
+                let w = self.wl.wall[k] as usize;
+                self.wall_acc[w].add(fnorm);
+                counts[w] += 1;
+            }
+        }
+        comm.sum_exact(&mut self.wall_acc[..6]);
+        comm.sum_u64(&mut counts);
+        for w in 0..6 {
+            self.walls.force[w] = self.wall_acc[w].value();
+        }
+        self.walls.contacts = counts;
+        self.walls
+            .update_servo(&self.sbox, self.normal.stiffness(), self.dt);
+        self.timers.walls += t.elapsed();
+    }
+
+    /// Geometry of pair k: (unit normal a → b, distance, gap δn).
+    #[inline]
+    pub fn pair_geometry(&self, k: usize) -> (V3, f64, f64) {
+        let (ia, ib) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
+        let d = (self.p.x[ib] - self.p.x[ia]) + self.pairs.shift[k];
+        let r = d.norm();
+        (d / r, r, r - self.p.radius[ia] - self.p.radius[ib])
+    }
+
+    /// Gap of wall contact k.
+    pub fn wall_gap(&self, k: usize) -> f64 {
+        let i = self.wl.p[k] as usize;
+        let w = self.wl.wall[k] as usize;
+        let ax = w / 2;
+        let h = if w % 2 == 0 {
+            self.p.x[i][ax] - self.sbox.lo[ax]
+        } else {
+            self.sbox.hi[ax] - self.p.x[i][ax]
+        };
+        h - self.p.radius[i]
+    }
+
+    /// Global statistics (collective).
+    pub fn stats(&mut self, comm: &dyn Comm) -> Stats {
+        let t = Instant::now();
+        // 0 ke, 1 elastic, 2 Σ|F_i|, 3 Σ|f_c|, 4 solid volume, 5..14 virial (9), 14 ke trans
+        let mut acc = vec![ExactSum::new(); 15];
+        for i in 0..self.p.len() {
+            let (m, v, w) = (self.p.mass[i], self.p.v[i], self.p.w[i]);
+            let inertia = 1.0 / self.p.inv_inertia[i];
+            acc[0].add(0.5 * m * v.norm_squared());
+            acc[14].add(0.5 * m * v.norm_squared());
+            acc[0].add(0.5 * inertia * w.norm_squared());
+            // net force, gravity included: zero in static equilibrium
+            let f = self.p.f[i];
+            acc[2].add(f.norm());
+            let r = self.p.radius[i];
+            acc[4].add(4.0 / 3.0 * std::f64::consts::PI * r * r * r);
+        }
+        let mut counts = [self.p.len() as u64, 0, 0];
+        for k in 0..self.pairs.a.len() {
+            let (n, r, gap) = self.pair_geometry(k);
+            if gap >= 0.0 {
+                continue;
+            }
+            counts[1] += 1;
+            acc[1].add(self.normal.energy(-gap));
+            acc[1].add(self.tangential.energy(&self.pairs.hist[k]));
+            let f = self.pairs.force[k];
+            acc[3].add(f.norm());
+            // force on b is −f, branch vector a → b is r n: σ += (−f) ⊗ (r n)
+            let l = n * r;
+            for (q, (i, j)) in (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).enumerate() {
+                acc[5 + q].add(-f[i] * l[j]);
+            }
+        }
+        for k in 0..self.wl.p.len() {
+            let gap = self.wall_gap(k);
+            if gap >= 0.0 {
+                continue;
+            }
+            counts[2] += 1;
+            acc[1].add(self.normal.energy(-gap));
+            acc[1].add(self.wall_tangential.energy(&self.wl.hist[k]));
+            let f = self.wl.force[k];
+            acc[3].add(f.norm());
+            // σ += −f ⊗ r_c, r_c = (R + δn/2) n from the centre to the contact point
+            let w = self.wl.wall[k] as usize;
+            let mut l = V3::zeros();
+            l[w / 2] = (if w % 2 == 0 { -1.0 } else { 1.0 })
+                * (self.p.radius[self.wl.p[k] as usize] + 0.5 * gap);
+            for (q, (i, j)) in (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).enumerate() {
+                acc[5 + q].add(-f[i] * l[j]);
+            }
+        }
+        comm.sum_exact(&mut acc);
+        comm.sum_u64(&mut counts);
+        let n = counts[0].max(1) as f64;
+        let nc = counts[1] + counts[2];
+        let mean_f = acc[2].value() / n;
+        let mean_c = if nc > 0 {
+            acc[3].value() / nc as f64
+        } else {
+            0.0
+        };
+        let vol = self.sbox.volume();
+        let virial = (acc[5].value() + acc[9].value() + acc[13].value()) / (3.0 * vol);
+        let s = Stats {
+            n: counts[0],
+            pair_contacts: counts[1],
+            wall_contacts: counts[2],
+            ke: acc[0].value(),
+            ke_trans: acc[14].value(),
+            elastic: acc[1].value(),
+            unbalanced: if mean_c > 0.0 {
+                mean_f / mean_c
+            } else {
+                f64::INFINITY
+            },
+            coordination: 2.0 * counts[1] as f64 / n,
+            solid_fraction: acc[4].value() / vol,
+            wall_pressure: self.walls.mean_stress(&self.sbox),
+            virial_pressure: virial,
+        };
+        self.timers.stats += t.elapsed();
+        s
+    }
+}

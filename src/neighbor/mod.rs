@@ -1,0 +1,472 @@
+//! Neighbour search: a cell grid binned on wrapped positions, a Verlet list of candidate
+//! pairs within `2 R_max + skin`… precisely, within `R_a + R_b + skin` of each other, each
+//! pair once with `a` the lower id, and per-pair history carried across rebuilds by the
+//! pair's ids. Wall candidates (particles within `R + skin` of a wall) are listed alongside.
+//!
+//! Periodic images are handled by a per-pair shift vector `s`, so that the vector from a to
+//! b is `(x_b − x_a) + s` for unwrapped positions: the same bits whatever the rank layout,
+//! the rebuild times or the storage order (design.md, determinism).
+
+use crate::domain::SimBox;
+use crate::particles::{Particles, V3};
+
+/// Per-pair data of the Verlet list.
+#[derive(Debug, Clone, Default)]
+pub struct PairList<H> {
+    /// Index of a (lower id).
+    pub a: Vec<u32>,
+    /// Index of b (higher id).
+    pub b: Vec<u32>,
+    /// Periodic shift of b, m.
+    pub shift: Vec<V3>,
+    /// Contact history.
+    pub hist: Vec<H>,
+    /// Force on a from b at the last step (zero if not touching), N.
+    pub force: Vec<V3>,
+    /// n × ft at the last step (torques are R_a and R_b times it).
+    pub ntf: Vec<V3>,
+}
+
+/// Wall candidates.
+#[derive(Debug, Clone, Default)]
+pub struct WallList<H> {
+    /// Particle index.
+    pub p: Vec<u32>,
+    /// Wall index (0..6).
+    pub wall: Vec<u8>,
+    /// Contact history.
+    pub hist: Vec<H>,
+    /// Force on the particle, N.
+    pub force: Vec<V3>,
+    /// n × ft.
+    pub ntf: Vec<V3>,
+    /// Compressive normal force on the wall, N.
+    pub fnormal: Vec<f64>,
+}
+
+/// For each particle, its contacts in a fixed order (by partner id): entries are
+/// `index << 2 | kind`, kind 0 = pair as a, 1 = pair as b, 2 = wall.
+#[derive(Debug, Clone, Default)]
+pub struct Gather {
+    /// Offsets, len N + 1.
+    pub start: Vec<u32>,
+    /// Entries.
+    pub entries: Vec<u32>,
+}
+
+/// Entry kind: the particle is `a` of pair k.
+pub const AS_A: u32 = 0;
+/// Entry kind: the particle is `b` of pair k.
+pub const AS_B: u32 = 1;
+/// Entry kind: wall contact k.
+pub const WALL: u32 = 2;
+
+/// The cell grid (scratch memory, reused across rebuilds).
+#[derive(Debug, Clone, Default)]
+pub struct CellGrid {
+    n: [usize; 3],
+    lo: V3,
+    inv: V3,
+    /// First particle of each cell (in cell-sorted order), len cells + 1.
+    pub cell_start: Vec<u32>,
+    /// Cell of each particle.
+    pub cell_of: Vec<u32>,
+}
+
+/// Why the grid could not be built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridError(pub String);
+
+impl CellGrid {
+    /// Sets up the grid for a box and a cut-off (largest interaction distance).
+    pub fn setup(
+        &mut self,
+        sbox: &SimBox,
+        cutoff: f64,
+        x_min: &V3,
+        x_max: &V3,
+    ) -> Result<(), GridError> {
+        let l = sbox.len();
+        for k in 0..3 {
+            let (lo, hi) = if sbox.periodic[k] {
+                (sbox.lo[k], sbox.hi[k])
+            } else {
+                (x_min[k].min(sbox.lo[k]), x_max[k].max(sbox.hi[k]))
+            };
+            let ext = (hi - lo).max(cutoff);
+            let mut n = ((ext / cutoff).floor() as usize).max(1);
+            if sbox.periodic[k] && n < 3 {
+                return Err(GridError(format!(
+                    "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × (largest diameter + skin) = {:.4e} m",
+                    l[k],
+                    3.0 * cutoff
+                )));
+            }
+            n = n.min(1 << 10);
+            self.n[k] = n;
+            self.lo[k] = lo;
+            self.inv[k] = n as f64 / ext;
+        }
+        Ok(())
+    }
+
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.n[0] * self.n[1] * self.n[2]
+    }
+
+    #[inline]
+    fn coord(&self, xw: &V3) -> [usize; 3] {
+        let mut c = [0usize; 3];
+        for k in 0..3 {
+            let v = ((xw[k] - self.lo[k]) * self.inv[k]).floor();
+            c[k] = if v < 0.0 {
+                0
+            } else {
+                (v as usize).min(self.n[k] - 1)
+            };
+        }
+        c
+    }
+
+    #[inline]
+    fn flat(&self, c: [usize; 3]) -> usize {
+        (c[0] * self.n[1] + c[1]) * self.n[2] + c[2]
+    }
+
+    /// Cell-sorted order of the particles (a permutation: new k holds old perm[k]).
+    pub fn sort_order(&mut self, p: &Particles, sbox: &SimBox) -> Vec<usize> {
+        let n = p.len();
+        let cells = self.cells();
+        let cell_of: Vec<u32> =
+            p.x.iter()
+                .map(|x| self.flat(self.coord(&sbox.wrap(x))) as u32)
+                .collect();
+        self.cell_of = cell_of;
+        let mut count = vec![0u32; cells + 1];
+        for &c in &self.cell_of {
+            count[c as usize + 1] += 1;
+        }
+        for c in 0..cells {
+            count[c + 1] += count[c];
+        }
+        let mut next = count.clone();
+        let mut perm = vec![0usize; n];
+        for (i, &c) in self.cell_of.iter().enumerate() {
+            perm[next[c as usize] as usize] = i;
+            next[c as usize] += 1;
+        }
+        self.cell_start = count;
+        let old = std::mem::take(&mut self.cell_of);
+        self.cell_of.extend(perm.iter().map(|&i| old[i]));
+        perm
+    }
+}
+
+/// Builds the pair list of particles already sorted by [`CellGrid::sort_order`]: every pair
+/// with `|x_b − x_a + s| < R_a + R_b + skin`, `a` the lower id.
+pub fn build_pairs<H: Copy + Default>(
+    grid: &CellGrid,
+    p: &Particles,
+    sbox: &SimBox,
+    skin: f64,
+    out: &mut PairList<H>,
+) {
+    out.a.clear();
+    out.b.clear();
+    out.shift.clear();
+    let l = sbox.len();
+    let n = grid.n;
+    let img: Vec<[i32; 3]> = p.x.iter().map(|x| sbox.image(x)).collect();
+    for cx in 0..n[0] {
+        for cy in 0..n[1] {
+            for cz in 0..n[2] {
+                let c = grid.flat([cx, cy, cz]);
+                let (s0, s1) = (grid.cell_start[c] as usize, grid.cell_start[c + 1] as usize);
+                if s0 == s1 {
+                    continue;
+                }
+                for (ox, oy, oz) in HALF_STENCIL {
+                    let mut cs = [0i32; 3];
+                    let mut q = [0usize; 3];
+                    let mut skip = false;
+                    for (k, (cc, o)) in [(cx, ox), (cy, oy), (cz, oz)].into_iter().enumerate() {
+                        let v = cc as i64 + o as i64;
+                        if v < 0 || v >= n[k] as i64 {
+                            if !sbox.periodic[k] {
+                                skip = true;
+                                break;
+                            }
+                            cs[k] = if v < 0 { -1 } else { 1 };
+                            q[k] = v.rem_euclid(n[k] as i64) as usize;
+                        } else {
+                            q[k] = v as usize;
+                        }
+                    }
+                    if skip {
+                        continue;
+                    }
+                    let d = grid.flat(q);
+                    let (t0, t1) = (grid.cell_start[d] as usize, grid.cell_start[d + 1] as usize);
+                    let same = ox == 0 && oy == 0 && oz == 0;
+                    for i in s0..s1 {
+                        let jstart = if same { i + 1 } else { t0 };
+                        for j in jstart..t1 {
+                            // image shift of j relative to i, in box lengths
+                            let m = [0, 1, 2].map(|k| cs[k] + img[i][k] - img[j][k]);
+                            let sv =
+                                V3::new(m[0] as f64 * l.x, m[1] as f64 * l.y, m[2] as f64 * l.z);
+                            let dvec = (p.x[j] - p.x[i]) + sv;
+                            let rc = p.radius[i] + p.radius[j] + skin;
+                            if dvec.norm_squared() < rc * rc {
+                                if p.id[i] < p.id[j] {
+                                    out.a.push(i as u32);
+                                    out.b.push(j as u32);
+                                    out.shift.push(sv);
+                                } else {
+                                    out.a.push(j as u32);
+                                    out.b.push(i as u32);
+                                    out.shift.push(-sv);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let m = out.a.len();
+    out.hist.clear();
+    out.hist.resize(m, H::default());
+    out.force.clear();
+    out.force.resize(m, V3::zeros());
+    out.ntf.clear();
+    out.ntf.resize(m, V3::zeros());
+}
+
+/// The 13 half-stencil offsets plus the cell itself.
+const HALF_STENCIL: [(i32, i32, i32); 14] = [
+    (0, 0, 0),
+    (1, 0, 0),
+    (-1, 1, 0),
+    (0, 1, 0),
+    (1, 1, 0),
+    (-1, -1, 1),
+    (0, -1, 1),
+    (1, -1, 1),
+    (-1, 0, 1),
+    (0, 0, 1),
+    (1, 0, 1),
+    (-1, 1, 1),
+    (0, 1, 1),
+    (1, 1, 1),
+];
+
+/// Lists the particles within `R + skin` of each active wall.
+pub fn build_walls<H: Copy + Default>(
+    p: &Particles,
+    sbox: &SimBox,
+    skin: f64,
+    out: &mut WallList<H>,
+) {
+    out.p.clear();
+    out.wall.clear();
+    for i in 0..p.len() {
+        for k in 0..3 {
+            if sbox.periodic[k] {
+                continue;
+            }
+            let r = p.radius[i] + skin;
+            if p.x[i][k] - sbox.lo[k] < r {
+                out.p.push(i as u32);
+                out.wall.push(2 * k as u8);
+            }
+            if sbox.hi[k] - p.x[i][k] < r {
+                out.p.push(i as u32);
+                out.wall.push(2 * k as u8 + 1);
+            }
+        }
+    }
+    let m = out.p.len();
+    out.hist.clear();
+    out.hist.resize(m, H::default());
+    out.force.clear();
+    out.force.resize(m, V3::zeros());
+    out.ntf.clear();
+    out.ntf.resize(m, V3::zeros());
+    out.fnormal.clear();
+    out.fnormal.resize(m, 0.0);
+}
+
+/// Builds the per-particle gather lists, sorted by partner id (walls last, by wall index).
+pub fn build_gather<H>(p: &Particles, pairs: &PairList<H>, walls: &WallList<H>, out: &mut Gather) {
+    let n = p.len();
+    out.start.clear();
+    out.start.resize(n + 1, 0);
+    for k in 0..pairs.a.len() {
+        out.start[pairs.a[k] as usize + 1] += 1;
+        out.start[pairs.b[k] as usize + 1] += 1;
+    }
+    for &i in &walls.p {
+        out.start[i as usize + 1] += 1;
+    }
+    for i in 0..n {
+        out.start[i + 1] += out.start[i];
+    }
+    let mut next: Vec<u32> = out.start[..n].to_vec();
+    out.entries.clear();
+    out.entries.resize(out.start[n] as usize, 0);
+    let mut keys: Vec<u64> = vec![0; out.entries.len()];
+    let mut put = |i: usize, e: u32, key: u64, next: &mut Vec<u32>| {
+        let s = next[i] as usize;
+        out.entries[s] = e;
+        keys[s] = key;
+        next[i] += 1;
+    };
+    for k in 0..pairs.a.len() {
+        let (a, b) = (pairs.a[k] as usize, pairs.b[k] as usize);
+        put(a, (k as u32) << 2 | AS_A, p.id[b], &mut next);
+        put(b, (k as u32) << 2 | AS_B, p.id[a], &mut next);
+    }
+    for k in 0..walls.p.len() {
+        put(
+            walls.p[k] as usize,
+            (k as u32) << 2 | WALL,
+            crate::domain::wall_id(walls.wall[k] as usize),
+            &mut next,
+        );
+    }
+    // Sort each particle's entries by partner key (walls: u64::MAX − w, so they come last in
+    // descending wall index; any fixed order will do).
+    let mut tmp: Vec<(u64, u32)> = Vec::new();
+    for i in 0..n {
+        let (s, e) = (out.start[i] as usize, out.start[i + 1] as usize);
+        tmp.clear();
+        tmp.extend((s..e).map(|t| (keys[t], out.entries[t])));
+        tmp.sort_unstable();
+        for (t, &(_, v)) in tmp.iter().enumerate() {
+            out.entries[s + t] = v;
+        }
+    }
+}
+
+/// Carries histories from an old list to a new one by id pairs.
+pub fn carry_history<H: Copy + Default + PartialEq>(
+    old: &mut Vec<((u64, u64), H)>,
+    p: &Particles,
+    pairs: &mut PairList<H>,
+) {
+    old.sort_unstable_by_key(|e| e.0);
+    for k in 0..pairs.a.len() {
+        let key = (p.id[pairs.a[k] as usize], p.id[pairs.b[k] as usize]);
+        if let Ok(pos) = old.binary_search_by_key(&key, |e| e.0) {
+            pairs.hist[k] = old[pos].1;
+        }
+    }
+}
+
+/// Brute-force reference: all pairs within `R_a + R_b + skin` (minimum image), as sorted id pairs.
+pub fn brute_force_pairs(p: &Particles, sbox: &SimBox, skin: f64) -> Vec<(u64, u64)> {
+    let l = sbox.len();
+    let mut out = Vec::new();
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            let mut d = p.x[j] - p.x[i];
+            for k in 0..3 {
+                if sbox.periodic[k] {
+                    d[k] -= (d[k] / l[k]).round() * l[k];
+                }
+            }
+            let rc = p.radius[i] + p.radius[j] + skin;
+            if d.norm_squared() < rc * rc {
+                let (a, b) = (p.id[i].min(p.id[j]), p.id[i].max(p.id[j]));
+                out.push((a, b));
+            }
+        }
+    }
+    out.sort_unstable();
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn random_particles(n: usize, seed: u64, l: f64, periodic: [bool; 3]) -> (Particles, SimBox) {
+        let mut s = seed
+            .wrapping_mul(2862933555777941757)
+            .wrapping_add(3037000493);
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let sbox = SimBox {
+            lo: V3::new(-0.3 * l, 0.1, 0.0),
+            hi: V3::new(0.7 * l, 0.1 + l, l),
+            periodic,
+        };
+        let mut p = Particles::default();
+        let mut ids: Vec<u64> = (1..=n as u64).collect();
+        // scramble ids so that storage order and id order differ
+        for i in (1..n).rev() {
+            let j = (rnd() * (i + 1) as f64) as usize;
+            ids.swap(i, j);
+        }
+        for id in ids {
+            let r = 0.05 + 0.05 * rnd();
+            // positions may lie outside the box by a few box lengths on periodic axes (unwrapped)
+            let mut x = V3::new(
+                sbox.lo.x + rnd() * l,
+                sbox.lo.y + rnd() * l,
+                sbox.lo.z + rnd() * l,
+            );
+            for k in 0..3 {
+                if periodic[k] {
+                    x[k] += ((rnd() * 5.0).floor() - 2.0) * l;
+                }
+            }
+            p.push(id, r, 1.0, x);
+        }
+        (p, sbox)
+    }
+
+    fn cell_list(mut p: Particles, sbox: &SimBox, skin: f64) -> Vec<(u64, u64)> {
+        let mut grid = CellGrid::default();
+        let rmax = p.radius_range().1;
+        let (mn, mx) =
+            p.x.iter()
+                .fold((V3::repeat(f64::MAX), V3::repeat(f64::MIN)), |(a, b), x| {
+                    (a.inf(x), b.sup(x))
+                });
+        grid.setup(sbox, 2.0 * rmax + skin, &mn, &mx).unwrap();
+        let perm = grid.sort_order(&p, sbox);
+        p.permute(&perm);
+        let mut pairs = PairList::<()>::default();
+        build_pairs(&grid, &p, sbox, skin, &mut pairs);
+        let mut v: Vec<(u64, u64)> = (0..pairs.a.len())
+            .map(|k| {
+                let (a, b) = (pairs.a[k] as usize, pairs.b[k] as usize);
+                assert!(p.id[a] < p.id[b]);
+                // the shift gives the nearest image
+                let d = p.x[b] - p.x[a] + pairs.shift[k];
+                assert!(d.norm() < p.radius[a] + p.radius[b] + skin);
+                (p.id[a], p.id[b])
+            })
+            .collect();
+        v.sort_unstable();
+        v
+    }
+
+    proptest! {
+        #[test]
+        fn cell_list_equals_brute_force(n in 2usize..250, seed in 0u64..10_000, px: bool, py: bool, pz: bool, skin in 0.0f64..0.05) {
+            let (p, sbox) = random_particles(n, seed, 1.0, [px, py, pz]);
+            let brute = brute_force_pairs(&p, &sbox, skin);
+            let cells = cell_list(p, &sbox, skin);
+            prop_assert_eq!(cells, brute);
+        }
+    }
+}
