@@ -253,7 +253,8 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
                     converged = true;
                 }
             }
-            if md.step % scene.output.log_every == 0 || converged {
+            let finished = converged && equilibrium;
+            if md.step % scene.output.log_every == 0 || finished {
                 if !checked {
                     last_stats = md.stats(comm);
                 }
@@ -279,7 +280,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
                     write,
                 )?;
             }
-            if converged {
+            if finished {
                 break;
             }
         }
