@@ -303,7 +303,10 @@ impl combos::WithLaws for Job<'_> {
             }
             code
         };
-        let walls = Walls::new(&sbox, resolved.servo_gain, resolved.max_wall_speed);
+        let mass: f64 = particles.mass.iter().sum();
+        let rho = mass / particles.solid_volume();
+        let rate_scale = scene.inertial_number / (rho.sqrt() * resolved.mean_d);
+        let walls = Walls::new(&sbox, resolved.servo_gain, resolved.max_wall_speed, rate_scale);
         let gravity = scene.gravity.map(V3::from);
         let mut md = Md::new(
             particles,
@@ -574,8 +577,8 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw>(
     );
     println!("skin             {:.4e} m", r.skin);
     println!(
-        "wall servo       gain {:.4e}, max speed {:.4e} m/s",
-        r.servo_gain, r.max_wall_speed
+        "wall servo       gain {:.4e}, max speed {:.4e} m/s, inertial number {:.1e}",
+        r.servo_gain, r.max_wall_speed, scene.inertial_number
     );
     for (k, s) in scene.stages.iter().enumerate() {
         let extra = match &s.kind {

@@ -17,8 +17,27 @@ pub struct InputError {
 }
 
 impl InputError {
-    /// An error on `key` of `file`, line unknown yet.
+    /// An error on `key` of `file`. The line is looked up in `file` when it can be read and
+    /// holds the key (or its table); otherwise it stays unknown. Errors found after parsing
+    /// (e.g. those that need the packing: `md.dt` above the stability limit, a malformed
+    /// `particles.file`) thus still name the line of their key.
     pub fn new(file: &Path, key: impl Into<String>, message: impl Into<String>) -> Self {
+        let mut e = Self::unlocated(file, key, message);
+        if !e.key.is_empty() {
+            if let Ok(text) = std::fs::read_to_string(file) {
+                e.line = locate(&text, &e.key);
+            }
+        }
+        e
+    }
+
+    /// An error on `key` of `file` whose line is left unknown (the caller locates it in the
+    /// text it parsed).
+    pub(crate) fn unlocated(
+        file: &Path,
+        key: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
         Self {
             file: file.to_path_buf(),
             line: None,

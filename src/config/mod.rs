@@ -165,6 +165,8 @@ pub struct Scene {
     pub max_wall_speed: Option<f64>,
     /// Wall friction coefficient.
     pub wall_friction: f64,
+    /// Inertial number of the wall servo.
+    pub inertial_number: f64,
     /// Time step given directly.
     pub dt: Option<f64>,
     /// Time step as a fraction of tc.
@@ -208,12 +210,11 @@ fn serde_error(path: &Path, text: &str, e: &toml::de::Error) -> InputError {
         None => (None, String::new()),
     };
     let message = if let Some(field) = between(&msg, "unknown field `", "`") {
-        format!(
-            "unknown key `{field}`; {}",
-            msg.split_once(", ")
-                .map(|x| x.1)
-                .unwrap_or("see docs/input.md")
-        )
+        unknown_key_message(field, &msg)
+    } else if between(&msg, "missing field `", "`").is_some() {
+        format!("is required: {}", required_hint(&key))
+    } else if msg.starts_with("invalid type") || msg.starts_with("invalid value") {
+        plain_expected(&msg)
     } else {
         msg
     };
@@ -223,6 +224,83 @@ fn serde_error(path: &Path, text: &str, e: &toml::de::Error) -> InputError {
         key,
         message,
     }
+}
+
+/// "unknown field `x`, expected one of `a`, `b`" → the allowed keys and, for a likely typo,
+/// the key that was probably meant.
+fn unknown_key_message(field: &str, msg: &str) -> String {
+    let allowed: Vec<&str> = match msg.split_once(", expected ") {
+        Some((_, list)) => list.split('`').skip(1).step_by(2).collect(),
+        None => Vec::new(),
+    };
+    let mut out = format!("unknown key `{field}`");
+    let close = allowed
+        .iter()
+        .map(|a| (edit_distance(field, a), *a))
+        .filter(|(d, a)| *d <= 2.max(a.len() / 4) && *d < a.len())
+        .min_by_key(|x| x.0);
+    if let Some((_, a)) = close {
+        out.push_str(&format!(" (did you mean `{a}`?)"));
+    }
+    if allowed.is_empty() {
+        out.push_str("; see docs/input.md for the keys of this table");
+    } else {
+        let list: Vec<String> = allowed.iter().map(|a| format!("`{a}`")).collect();
+        out.push_str(&format!("; allowed keys here: {}", list.join(", ")));
+    }
+    out
+}
+
+/// Levenshtein distance (for "did you mean").
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for j in 0..b.len() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != b[j])).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
+/// What a required key holds, for "missing field" errors (`key` is its dotted path).
+fn required_hint(key: &str) -> String {
+    let last = key.rsplit('.').next().unwrap_or(key);
+    let last = last.split('[').next().unwrap_or(last);
+    match last {
+        "version" => "the format version of the input file; allowed: 1".into(),
+        "method" => "the method; allowed: \"md\"".into(),
+        "particles" => "a [particles] table: `count`, `d_min`, `d_max`, `density`, `solid_fraction` to generate a packing, or `file` to read one".into(),
+        "material" => "a [material] table with `kn`, `mu` and `restitution` or `gamma_n`".into(),
+        "kn" => "the normal stiffness kn, N/m; allowed: a number > 0".into(),
+        "mu" => "the friction coefficient; allowed: a number >= 0".into(),
+        "stage" => "at least one [[stage]] table; allowed kinds: \"compaction\", \"relaxation\", \"run\"".into(),
+        "kind" => "the stage kind; allowed: \"compaction\", \"relaxation\", \"run\"".into(),
+        _ => "see docs/input.md".into(),
+    }
+}
+
+/// Rewrites serde's "expected f64" and the like in words.
+fn plain_expected(msg: &str) -> String {
+    let Some((head, expected)) = msg.rsplit_once(", expected ") else {
+        return msg.to_string();
+    };
+    let words = match expected.trim() {
+        "f64" | "f32" => "a number (e.g. 1.0e3, without quotes)".to_string(),
+        "u64" | "u32" | "usize" => "a non-negative integer (e.g. 100, without quotes)".to_string(),
+        "a boolean" => "true or false (without quotes)".to_string(),
+        "a string" => "a quoted string (e.g. \"md\")".to_string(),
+        "a sequence" => "an array (e.g. [1.0, 1.0, 1.0])".to_string(),
+        e if e.starts_with("an array of length") => {
+            format!("{e} (e.g. [1.0, 1.0, 1.0])")
+        }
+        e => e.to_string(),
+    };
+    format!("{head}; allowed: {words}")
 }
 
 fn between<'a>(s: &'a str, a: &str, b: &str) -> Option<&'a str> {
@@ -298,7 +376,7 @@ struct Checker<'a> {
 
 impl Checker<'_> {
     fn err(&self, key: &str, msg: impl Into<String>) -> InputError {
-        InputError::new(self.path, key, msg)
+        InputError::unlocated(self.path, key, msg)
     }
     fn positive(&self, key: &str, v: f64) -> Result<f64, InputError> {
         if v.is_finite() && v > 0.0 {
@@ -630,6 +708,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         servo_gain: g,
         max_wall_speed,
         wall_friction: c.non_negative("walls.friction", inp.walls.friction)?,
+        inertial_number: c.positive("walls.inertial_number", inp.walls.inertial_number.unwrap_or(5e-3))?,
         dt,
         dt_fraction,
         skin,

@@ -157,6 +157,9 @@ pub struct WallsIn {
     pub servo_gain: Option<f64>,
     /// Largest wall speed, m/s (default: 0.02 <d> / tc).
     pub max_speed: Option<f64>,
+    /// Inertial number I of the compaction: walls move at most at the strain rate
+    /// I √(p/ρ)/<d> (default 5e-3; quasi-static below about 1e-3).
+    pub inertial_number: Option<f64>,
     /// Wall–particle friction coefficient (default 0: frictionless walls, so that a wall's
     /// normal stress is the sample's stress along its axis).
     #[serde(default)]
@@ -168,6 +171,7 @@ impl Default for WallsIn {
         Self {
             servo_gain: None,
             max_speed: None,
+            inertial_number: None,
             friction: 0.0,
         }
     }

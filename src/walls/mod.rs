@@ -1,11 +1,17 @@
 //! Rigid planar walls on the non-periodic axes, each servo-controlled so that its mean
 //! normal stress matches the target pressure.
 //!
-//! Wall `w = 2k + s` sits on axis `k` at `box.lo[k]` (s = 0) or `box.hi[k]` (s = 1). The
-//! servo is a relaxed Newton step on the wall force: each step the wall moves inward by
-//! `g (p A − F) / K`, `K = kn × max(1, contacts on the wall)` the stiffness the wall feels,
-//! capped at `max_speed × dt`. `F` is an exact global sum, so the walls move by the same
-//! bits on any number of ranks.
+//! Wall `w = 2k + s` sits on axis `k` at `box.lo[k]` (s = 0) or `box.hi[k]` (s = 1). Its
+//! inward speed is the smallest of three limits, with the sign of the force error
+//! `e = p A − F`:
+//! - a strain rate set by an inertial number I: `ε̇ = I √(p/ρ) / <d> × clamp(e / pA, −1, 1)`,
+//!   the wall moving at `ε̇ L / 2`, so that a loose packing compacts quasi-statically;
+//! - a relaxed Newton step on the wall force, `g e / (K dt)`, `K = kn × max(1, contacts)`
+//!   the stiffness the wall feels, so that a jammed packing does not make it oscillate
+//!   (g ≈ dt/tc keeps the correction slower than a wave crossing the sample);
+//! - `max_speed`; a wall that touches nothing and must move inward goes at `max_speed`.
+//!
+//! `F` is an exact global sum, so the walls move by the same bits on any number of ranks.
 
 use crate::domain::SimBox;
 
@@ -26,11 +32,13 @@ pub struct Walls {
     pub max_speed: f64,
     /// Active walls (non-periodic axes).
     pub active: [bool; 6],
+    /// `I / (√ρ <d>)`: the strain rate per √p, 1/(s √Pa).
+    pub rate_scale: f64,
 }
 
 impl Walls {
-    /// Walls of a box, at rest.
-    pub fn new(sbox: &SimBox, gain: f64, max_speed: f64) -> Self {
+    /// Walls of a box, at rest; `rate_scale = I / (√ρ <d>)` (see the module doc).
+    pub fn new(sbox: &SimBox, gain: f64, max_speed: f64, rate_scale: f64) -> Self {
         let mut active = [false; 6];
         for w in 0..6 {
             active[w] = !sbox.periodic[w / 2];
@@ -43,6 +51,7 @@ impl Walls {
             gain,
             max_speed,
             active,
+            rate_scale,
         }
     }
 
@@ -90,12 +99,18 @@ impl Walls {
                 continue;
             }
             let Some(p) = self.target else { continue };
-            let stiff = kn * (self.contacts[w].max(1) as f64);
-            let mut step = self.gain * (p * Self::area(sbox, w) - self.force[w]) / stiff;
-            let cap = self.max_speed * dt;
-            step = step.clamp(-cap, cap);
+            let pa = p * Self::area(sbox, w);
+            let e = pa - self.force[w];
+            let speed = if self.contacts[w] == 0 && e > 0.0 {
+                self.max_speed
+            } else {
+                let strain = self.rate_scale * p.sqrt() * 0.5 * sbox.len()[w / 2] * (e / pa).abs().min(1.0);
+                let newton = self.gain * e.abs() / (kn * self.contacts[w].max(1) as f64 * dt);
+                strain.min(newton).min(self.max_speed)
+            };
+            let inward = speed.copysign(e);
             // inward is +axis for a lo wall, −axis for a hi wall
-            self.vel[w] = if w % 2 == 0 { step / dt } else { -step / dt };
+            self.vel[w] = if w % 2 == 0 { inward } else { -inward };
         }
     }
 
