@@ -89,9 +89,15 @@ pub fn run(opts: Options) -> i32 {
     if opts.threads == 0 {
         return fail(exit::BAD_INPUT, "--threads must be >= 1");
     }
-    let _ = rayon::ThreadPoolBuilder::new()
+    // The whole run executes inside the pool, on one of its threads: a parallel loop then
+    // starts without a hand-off from an outside thread, and a 1-thread pool runs inline.
+    let pool = match rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads)
-        .build_global();
+        .build()
+    {
+        Ok(p) => p,
+        Err(e) => return fail(1, &format!("cannot start {} threads: {e}", opts.threads)),
+    };
     let scene = match config::load(&opts.input) {
         Ok(s) => s,
         Err(e) => return fail(exit::BAD_INPUT, &e.to_string()),
@@ -112,7 +118,7 @@ pub fn run(opts: Options) -> i32 {
         sbox,
         resolved,
     };
-    combos::dispatch(&scene, job)
+    pool.install(|| combos::dispatch(&scene, job))
 }
 
 /// Builds the particles and the box of a scene.
@@ -303,50 +309,11 @@ impl combos::WithLaws for Job<'_> {
             }
             code
         };
-        let mass: f64 = particles.mass.iter().sum();
-        let rho = mass / particles.solid_volume();
-        let rate_scale = scene.inertial_number / (rho.sqrt() * resolved.mean_d);
-        let walls = Walls::new(&sbox, resolved.servo_gain, resolved.max_wall_speed, rate_scale);
-        let gravity = scene.gravity.map(V3::from);
-        let mut md = Md::new(
-            particles,
-            sbox,
-            walls,
-            normal,
-            tangential,
-            gravity,
-            resolved.dt,
-            resolved.skin,
-        );
-        md.wall_tangential = tangential.with_mu(scene.wall_friction);
-        if let Err(e) = md.setup(comm) {
-            return fail(exit::BAD_INPUT, &format!("{}: {e}", scene.path.display()));
-        }
-        // Deep overlaps in a read packing: refuse, or relax before the first stage.
-        let mut relax_steps = None;
-        if let PackingSource::File {
-            relax, max_overlap, ..
-        } = &scene.packing
-        {
-            if let Some((a, b, frac)) = deepest_overlap(&md) {
-                if frac > *max_overlap {
-                    if !*relax {
-                        return fail(
-                            exit::BAD_INPUT,
-                            &format!(
-                                "{}: key `particles.file`: particles {a} and {b} overlap by {:.3} of the smaller radius, above particles.max_overlap = {max_overlap}; allowed: fix the packing, raise max_overlap, or set particles.overlap = \"relax\"",
-                                scene.path.display(),
-                                frac
-                            ),
-                        );
-                    }
-                    match relax_overlaps(&mut md, comm, *max_overlap) {
-                        Ok(n) => relax_steps = Some(n),
-                        Err(e) => return fail(exit::RUN_FAILED, &e),
-                    }
-                }
-            }
-        }
+        let (mut md, relax_steps) =
+            match prepare(scene, &resolved, particles, sbox, normal, tangential, comm) {
+                Ok(x) => x,
+                Err((code, msg)) => return fail(code, &msg),
+            };
         let n = comm_sum(comm, md.p.len() as u64);
         if opts.command == config_check() {
             if root {
@@ -452,6 +419,71 @@ impl combos::WithLaws for Job<'_> {
             Err(e) => fail(exit::RUN_FAILED, &e.to_string()),
         }
     }
+}
+
+/// Builds the MD system of a scene, computes the initial forces and deals with deep
+/// overlaps of a read packing (refused, or relaxed when the input asks for it). Returns the
+/// system and the number of relaxation steps taken, or an exit code and a message.
+#[allow(clippy::type_complexity)]
+pub fn prepare<T: TangentialLaw>(
+    scene: &Scene,
+    r: &Resolved,
+    particles: Particles,
+    sbox: SimBox,
+    normal: LinearDashpot,
+    tangential: T,
+    comm: &dyn Comm,
+) -> Result<(Md<LinearDashpot, T>, Option<u64>), (i32, String)> {
+    let mass: f64 = particles.mass.iter().sum();
+    let rho = mass / particles.solid_volume();
+    let rate_scale = scene.inertial_number / (rho.sqrt() * r.mean_d);
+    let walls = Walls::new(&sbox, r.servo_gain, r.max_wall_speed, rate_scale);
+    let gravity = scene.gravity.map(V3::from);
+    let mut md = Md::new(
+        particles, sbox, walls, normal, tangential, gravity, r.dt, r.skin,
+    );
+    md.wall_tangential = tangential.with_mu(scene.wall_friction);
+    if let Err(e) = md.setup(comm) {
+        // only the cell grid can fail before the first step: a periodic box too small
+        let key = if scene.box_hi.is_some() {
+            "box.hi"
+        } else {
+            "particles.file"
+        };
+        return Err((
+            exit::BAD_INPUT,
+            InputError::new(&scene.path, key, e.to_string()).to_string(),
+        ));
+    }
+    // Deep overlaps in a read packing: refuse, or relax before the first stage.
+    let mut relax_steps = None;
+    if let PackingSource::File {
+        relax, max_overlap, ..
+    } = &scene.packing
+    {
+        if let Some((a, b, frac)) = deepest_overlap(&md) {
+            if frac > *max_overlap {
+                if !*relax {
+                    return Err((
+                            exit::BAD_INPUT,
+                            InputError::new(
+                                &scene.path,
+                                "particles.file",
+                                format!(
+                                    "particles {a} and {b} overlap by {frac:.3} of the smaller radius, above particles.max_overlap = {max_overlap}; allowed: fix the packing, raise max_overlap, or set particles.overlap = \"relax\""
+                                ),
+                            )
+                            .to_string(),
+                        ));
+                }
+                match relax_overlaps(&mut md, comm, *max_overlap) {
+                    Ok(n) => relax_steps = Some(n),
+                    Err(e) => return Err((exit::RUN_FAILED, e)),
+                }
+            }
+        }
+    }
+    Ok((md, relax_steps))
 }
 
 fn config_check() -> Command {
@@ -610,4 +642,75 @@ pub fn check_scene(path: &Path) -> Result<(Scene, Resolved), InputError> {
     let (p, _) = build_packing(&scene)?;
     let r = resolve(&scene, &p)?;
     Ok((scene, r))
+}
+
+/// The outcome of a run in this process.
+#[derive(Debug)]
+pub struct SerialRun {
+    /// How each stage ended.
+    pub reports: Vec<crate::protocol::StageReport>,
+    /// The final state, as written to `final.h5`.
+    pub final_state: h5::State,
+    /// Statistics of the final state.
+    pub stats: crate::md::Stats,
+}
+
+/// Runs a scene in this process without MPI (the `Serial` communicator and the serial HDF5
+/// driver), in the current rayon pool, writing into `out_dir`. For tests and scripted
+/// studies; `granmpi` itself always goes through MPI.
+pub fn run_serial(path: &Path, out_dir: &Path) -> Result<SerialRun, String> {
+    let scene = config::load(path).map_err(|e| e.to_string())?;
+    let (particles, sbox) = build_packing(&scene).map_err(|e| e.to_string())?;
+    let resolved = resolve(&scene, &particles).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    combos::dispatch(
+        &scene,
+        SerialJob {
+            scene: &scene,
+            out_dir,
+            particles,
+            sbox,
+            resolved,
+        },
+    )
+}
+
+struct SerialJob<'a> {
+    scene: &'a Scene,
+    out_dir: &'a Path,
+    particles: Particles,
+    sbox: SimBox,
+    resolved: Resolved,
+}
+
+impl combos::WithLaws for SerialJob<'_> {
+    type Out = Result<SerialRun, String>;
+    fn call<T: TangentialLaw>(self, normal: LinearDashpot, tangential: T) -> Self::Out {
+        let comm = crate::domain::Serial;
+        let (mut md, _) = prepare(
+            self.scene,
+            &self.resolved,
+            self.particles,
+            self.sbox,
+            normal,
+            tangential,
+            &comm,
+        )
+        .map_err(|e| e.1)?;
+        let write = |path: &Path, st: &h5::State| {
+            h5::write_state(path, st, h5::Driver::Serial).map_err(|e| e.to_string())
+        };
+        let mut log = crate::protocol::Log { out: None };
+        let reports =
+            crate::protocol::run(&mut md, self.scene, &comm, self.out_dir, &write, &mut log)
+                .map_err(|e| e.to_string())?;
+        let final_state =
+            h5::read_state(&self.out_dir.join("final.h5")).map_err(|e| e.to_string())?;
+        let stats = md.stats(&comm);
+        Ok(SerialRun {
+            reports,
+            final_state,
+            stats,
+        })
+    }
 }

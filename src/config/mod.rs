@@ -213,7 +213,10 @@ fn serde_error(path: &Path, text: &str, e: &toml::de::Error) -> InputError {
         unknown_key_message(field, &msg)
     } else if between(&msg, "missing field `", "`").is_some() {
         format!("is required: {}", required_hint(&key))
-    } else if msg.starts_with("invalid type") || msg.starts_with("invalid value") {
+    } else if msg.starts_with("invalid type")
+        || msg.starts_with("invalid value")
+        || msg.starts_with("invalid length")
+    {
         plain_expected(&msg)
     } else {
         msg
@@ -260,7 +263,9 @@ fn edit_distance(a: &str, b: &str) -> usize {
         row[0] = i + 1;
         for j in 0..b.len() {
             let cur = row[j + 1];
-            row[j + 1] = (prev + usize::from(ca != b[j])).min(row[j] + 1).min(cur + 1);
+            row[j + 1] = (prev + usize::from(ca != b[j]))
+                .min(row[j] + 1)
+                .min(cur + 1);
             prev = cur;
         }
     }
@@ -359,7 +364,7 @@ fn key_at(text: &str, offset: usize, msg: &str) -> String {
                 format!("{here}.{f}")
             }
         }
-        Some(f) if !line.contains(&format!("{f}")) => {
+        Some(f) if !line.contains(f) => {
             if header.is_empty() {
                 f.to_string()
             } else {
@@ -455,7 +460,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         (None, None) => {
             return Err(c.err(
                 "material.restitution",
-                "is required (or give `gamma_n`, a damping rate in 1/s)",
+                "is required: the normal restitution coefficient, allowed (0, 1] (or give `gamma_n` instead, a damping rate >= 0 in 1/s)",
             ))
         }
     };
@@ -470,7 +475,10 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         ));
     }
     if inp.effects.friction && kt == 0.0 && m.mu > 0.0 {
-        return Err(c.err("material.kt", "must be > 0 when friction is on"));
+        return Err(c.err(
+            "material.kt",
+            "must be > 0 when friction is on with mu > 0 (or set effects.friction = false)",
+        ));
     }
     let material = Material {
         kn,
@@ -530,8 +538,17 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
             max_overlap,
         }
     } else {
-        let why = "(or give `particles.file`)";
-        let count = c.required("particles.count", p.count, why)?;
+        let why = |what: &str| {
+            format!("for a generated packing: {what} (or give `particles.file` to read a packing)")
+        };
+        let count = c.required(
+            "particles.count",
+            p.count,
+            &why(&format!(
+                "the number of particles, an integer in [1, {}]",
+                u32::MAX / 2
+            )),
+        )?;
         if count == 0 || count > u32::MAX as u64 / 2 {
             return Err(c.err(
                 "particles.count",
@@ -540,11 +557,19 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         }
         let d_min = c.positive(
             "particles.d_min",
-            c.required("particles.d_min", p.d_min, why)?,
+            c.required(
+                "particles.d_min",
+                p.d_min,
+                &why("the smallest diameter in m, a number > 0"),
+            )?,
         )?;
         let d_max = c.positive(
             "particles.d_max",
-            c.required("particles.d_max", p.d_max, why)?,
+            c.required(
+                "particles.d_max",
+                p.d_max,
+                &why("the largest diameter in m, a number >= d_min"),
+            )?,
         )?;
         if d_max < d_min {
             return Err(c.err(
@@ -554,13 +579,21 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         }
         let density = c.positive(
             "particles.density",
-            c.required("particles.density", p.density, why)?,
+            c.required(
+                "particles.density",
+                p.density,
+                &why("the solid density in kg/m³, a number > 0"),
+            )?,
         )?;
-        let nu = c.required("particles.solid_fraction", p.solid_fraction, why)?;
+        let nu = c.required(
+            "particles.solid_fraction",
+            p.solid_fraction,
+            &why("the solid fraction of the loose packing, in (0, 0.4]"),
+        )?;
         if !(nu > 0.0 && nu < 0.74) {
             return Err(c.err(
                 "particles.solid_fraction",
-                format!("must be in (0, 0.74), got {nu}"),
+                format!("must be in (0, 0.4] (the solid fraction of the generated loose packing; no sphere packing exceeds 0.74), got {nu}"),
             ));
         }
         if nu > 0.4 {
@@ -569,17 +602,18 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
                 format!("{nu} is too dense for a random loose packing (random sequential addition reaches about 0.35); allowed: (0, 0.4]"),
             ));
         }
-        let distribution =
-            match p.distribution.as_str() {
-                "uniform" => SizeDistribution::Uniform,
-                "uniform_volume" => SizeDistribution::UniformVolume,
-                d => return Err(c.err(
+        let distribution = match p.distribution.as_str() {
+            "uniform" => SizeDistribution::Uniform,
+            "uniform_volume" => SizeDistribution::UniformVolume,
+            d => {
+                return Err(c.err(
                     "particles.distribution",
                     format!(
                         "unknown distribution \"{d}\"; allowed: \"uniform\", \"uniform_volume\""
                     ),
-                )),
-            };
+                ))
+            }
+        };
         for (i, a) in p.aspect.iter().enumerate() {
             c.positive(&format!("particles.aspect[{i}]"), *a)?;
         }
@@ -708,7 +742,10 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         servo_gain: g,
         max_wall_speed,
         wall_friction: c.non_negative("walls.friction", inp.walls.friction)?,
-        inertial_number: c.positive("walls.inertial_number", inp.walls.inertial_number.unwrap_or(5e-3))?,
+        inertial_number: c.positive(
+            "walls.inertial_number",
+            inp.walls.inertial_number.unwrap_or(5e-3),
+        )?,
         dt,
         dt_fraction,
         skin,
@@ -731,7 +768,15 @@ fn stage(
     let key = |k: &str| format!("stage[{i}].{k}");
     let not_for = |k: &str, set: bool, kind: &str| -> Result<(), InputError> {
         if set {
-            Err(c.err(&key(k), format!("is not a key of a \"{kind}\" stage")))
+            let allowed = match kind {
+                "compaction" => "`kind`, `name`, `pressure`, `pressure_tolerance`, `max_unbalanced`, `max_ke_ratio`, `max_steps`, `check_every`",
+                "relaxation" => "`kind`, `name`, `walls`, `max_unbalanced`, `max_ke_ratio`, `max_steps`, `check_every`",
+                _ => "`kind`, `name`, `steps`, `walls`, `check_every`",
+            };
+            Err(c.err(
+                &key(k),
+                format!("is not a key of a \"{kind}\" stage; allowed keys: {allowed}"),
+            ))
         } else {
             Ok(())
         }
@@ -758,12 +803,16 @@ fn stage(
         "compaction" => {
             not_for("steps", s.steps.is_some(), "compaction")?;
             not_for("walls", s.walls.is_some(), "compaction")?;
-            let p = c.required(&key("pressure"), s.pressure, "for a compaction stage (Pa)")?;
+            let p = c.required(
+                &key("pressure"),
+                s.pressure,
+                "for a compaction stage: the confining pressure in Pa, a number > 0",
+            )?;
             if !(p.is_finite() && p > 0.0) {
                 return Err(c.err(&key("pressure"), format!("must be a finite pressure > 0 Pa, got {p} (for \"0 Pa\" use a small pressure, see samples.md)")));
             }
             if periodic.iter().all(|&x| x) {
-                return Err(c.err(&key("kind"), "compaction needs walls on at least one axis (a stress-controlled periodic cell is not available)"));
+                return Err(c.err(&key("kind"), "compaction needs walls on at least one axis (a stress-controlled periodic cell is not available); allowed: \"walls\" on at least one axis of box.boundary, or a \"relaxation\" or \"run\" stage"));
             }
             let tol = s.pressure_tolerance.unwrap_or(0.01);
             if !(tol > 0.0 && tol < 1.0) {
@@ -796,7 +845,11 @@ fn stage(
             not_for("max_unbalanced", s.max_unbalanced.is_some(), "run")?;
             not_for("max_ke_ratio", s.max_ke_ratio.is_some(), "run")?;
             not_for("max_steps", s.max_steps.is_some(), "run")?;
-            let steps = c.required(&key("steps"), s.steps, "for a run stage")?;
+            let steps = c.required(
+                &key("steps"),
+                s.steps,
+                "for a run stage: the number of steps, an integer >= 0",
+            )?;
             StageKind::Run {
                 steps,
                 walls: walls_mode(&s.walls)?,

@@ -59,7 +59,7 @@ pub struct ParticlesIn {
     /// Seed of the random generator (PCG64) for sizes and positions.
     #[serde(default)]
     pub seed: u64,
-    /// Solid fraction of the generated loose packing, in (0, 0.74); random sequential
+    /// Solid fraction of the generated loose packing, in (0, 0.4]: random sequential
     /// addition reaches about 0.35 at most.
     pub solid_fraction: Option<f64>,
     /// Box aspect ratio Lx:Ly:Lz of the generated packing.

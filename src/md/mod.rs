@@ -18,9 +18,38 @@ use rayon::prelude::*;
 use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
 use crate::laws::{NormalLaw, TangentialLaw};
-use crate::neighbor::{self, CellGrid, Gather, PairList, WallList, AS_A, AS_B};
+use crate::neighbor::{self, CellGrid, Gather, PairList, PairOut, WallList, AS_A, AS_B};
 use crate::particles::{Particles, V3};
 use crate::walls::Walls;
+
+/// Position and radius of a particle, packed for the pair kernel (half a cache line).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(32))]
+pub struct Xr {
+    /// Position, m.
+    pub x: V3,
+    /// Radius, m.
+    pub r: f64,
+}
+
+/// Velocity, mass and angular velocity of a particle, packed (one cache line).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+pub struct Vm {
+    /// Velocity, m/s.
+    pub v: V3,
+    /// Mass, kg.
+    pub m: f64,
+    /// Angular velocity, rad/s.
+    pub w: V3,
+    _pad: f64,
+}
+
+/// Items per parallel task: about eight tasks per thread, between 64 and 4096 items. The
+/// results do not depend on it (each item is computed alone, sums are in a fixed order).
+fn chunk(n: usize) -> usize {
+    (n / (8 * rayon::current_num_threads())).clamp(64, 4096)
+}
 
 /// Seconds spent per stage of the step.
 #[derive(Debug, Clone, Default)]
@@ -180,6 +209,8 @@ pub struct Md<N: NormalLaw, T: TangentialLaw> {
     /// Number of rebuilds.
     pub rebuilds: u64,
     grid: CellGrid,
+    xr: Vec<Xr>,
+    vm: Vec<Vm>,
     x_build: Vec<V3>,
     wall_disp: f64,
     old_pairs: Vec<((u64, u64), T::History)>,
@@ -218,6 +249,8 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             timers: Timers::default(),
             rebuilds: 0,
             grid: CellGrid::default(),
+            xr: Vec::new(),
+            vm: Vec::new(),
             x_build: Vec::new(),
             wall_disp: 0.0,
             old_pairs: Vec::new(),
@@ -280,30 +313,66 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let dt = self.dt;
         let h = 0.5 * dt;
         let p = &mut self.p;
-        p.x.par_iter_mut()
-            .zip(p.v.par_iter_mut())
-            .zip(p.w.par_iter_mut())
-            .zip(p.f.par_iter())
-            .zip(p.t.par_iter())
-            .zip(p.inv_mass.par_iter())
-            .zip(p.inv_inertia.par_iter())
-            .zip(self.x_build.par_iter())
-            .with_min_len(2048)
-            .map(|(((((((x, v), w), f), t), im), ii), xb)| {
-                *v += f * (h * im);
-                *x += *v * dt;
-                *w += t * (h * ii);
-                let d2 = (*x - xb).norm_squared();
-                if d2.is_finite()
-                    && v.iter().all(|c| c.is_finite())
-                    && w.iter().all(|c| c.is_finite())
-                {
-                    d2
-                } else {
-                    f64::INFINITY
+        let (f, t, im, ii, rad, mass, xb) = (
+            &p.f,
+            &p.t,
+            &p.inv_mass,
+            &p.inv_inertia,
+            &p.radius,
+            &p.mass,
+            &self.x_build,
+        );
+        let ch = chunk(p.len());
+        p.x.par_chunks_mut(ch)
+            .zip(p.v.par_chunks_mut(ch))
+            .zip(p.w.par_chunks_mut(ch))
+            .zip(self.xr.par_chunks_mut(ch))
+            .zip(self.vm.par_chunks_mut(ch))
+            .enumerate()
+            .map(|(c, ((((x, v), w), xr), vm))| {
+                let base = c * ch;
+                let mut dmax = 0.0f64;
+                for q in 0..x.len() {
+                    let i = base + q;
+                    v[q] += f[i] * (h * im[i]);
+                    x[q] += v[q] * dt;
+                    w[q] += t[i] * (h * ii[i]);
+                    xr[q] = Xr { x: x[q], r: rad[i] };
+                    vm[q] = Vm {
+                        v: v[q],
+                        m: mass[i],
+                        w: w[q],
+                        _pad: 0.0,
+                    };
+                    let d2 = (x[q] - xb[i]).norm_squared();
+                    let ok = d2.is_finite()
+                        && v[q].iter().all(|c| c.is_finite())
+                        && w[q].iter().all(|c| c.is_finite());
+                    dmax = if ok { dmax.max(d2) } else { f64::INFINITY };
+                    if !ok {
+                        break;
+                    }
                 }
+                dmax
             })
             .reduce(|| 0.0, f64::max)
+    }
+
+    /// Copies positions, radii, velocities and masses into the packed kernel arrays.
+    fn refresh_kin(&mut self) {
+        let p = &self.p;
+        self.xr.clear();
+        self.xr.extend((0..p.len()).map(|i| Xr {
+            x: p.x[i],
+            r: p.radius[i],
+        }));
+        self.vm.clear();
+        self.vm.extend((0..p.len()).map(|i| Vm {
+            v: p.v[i],
+            m: p.mass[i],
+            w: p.w[i],
+            _pad: 0.0,
+        }));
     }
 
     /// Rebuilds the cell grid, sorts particles by cell, rebuilds the pair and wall lists and
@@ -356,6 +425,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             }
         }
         neighbor::build_gather(&self.p, &self.pairs, &self.wl, &mut self.gather);
+        self.refresh_kin();
         self.x_build.clear();
         self.x_build.extend_from_slice(&self.p.x);
         self.wall_disp = 0.0;
@@ -396,35 +466,47 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
     pub fn pair_forces(&mut self) {
         let t = Instant::now();
         let (normal, tang, dt) = (self.normal, self.tangential, self.dt);
-        let p = &self.p;
-        let (a, b, shift) = (&self.pairs.a, &self.pairs.b, &self.pairs.shift);
-        self.pairs
-            .hist
-            .par_iter_mut()
-            .zip(self.pairs.force.par_iter_mut())
-            .zip(self.pairs.ntf.par_iter_mut())
+        let (xr, vm) = (&self.xr, &self.vm);
+        let pairs = &mut self.pairs;
+        let (a, b, shift) = (&pairs.a, &pairs.b, &pairs.shift);
+        let ch = chunk(a.len());
+        pairs
+            .out
+            .par_chunks_mut(ch)
+            .zip(pairs.hist.par_chunks_mut(ch))
+            .zip(pairs.touch.par_chunks_mut(ch))
             .enumerate()
-            .with_min_len(4096)
-            .for_each(|(k, ((h, f), ntf))| {
-                let (ia, ib) = (a[k] as usize, b[k] as usize);
-                let d = (p.x[ib] - p.x[ia]) + shift[k];
-                let r2 = d.norm_squared();
-                let rs = p.radius[ia] + p.radius[ib];
-                if r2 >= rs * rs {
-                    *f = V3::zeros();
-                    *ntf = V3::zeros();
-                    *h = T::History::default();
-                    return;
+            .for_each(|(c, ((out, hist), touch))| {
+                let base = c * ch;
+                for q in 0..out.len() {
+                    let k = base + q;
+                    let (ia, ib) = (a[k] as usize, b[k] as usize);
+                    let (pa, pb) = (&xr[ia], &xr[ib]);
+                    let d = (pb.x - pa.x) + shift[k];
+                    let r2 = d.norm_squared();
+                    let rs = pa.r + pb.r;
+                    if r2 >= rs * rs {
+                        if touch[q] {
+                            touch[q] = false;
+                            out[q] = PairOut::default();
+                            hist[q] = T::History::default();
+                        }
+                        continue;
+                    }
+                    touch[q] = true;
+                    let r = r2.sqrt();
+                    let n = d * (1.0 / r);
+                    let (va, vb) = (&vm[ia], &vm[ib]);
+                    let meff = va.m * vb.m / (va.m + vb.m);
+                    let wsum = va.w * pa.r + vb.w * pb.r;
+                    let vrel = vb.v - va.v - wsum.cross(&n);
+                    let o =
+                        kernel::contact(&normal, &tang, &mut hist[q], n, rs - r, vrel, meff, dt);
+                    out[q] = PairOut {
+                        f: o.force,
+                        ntf: o.ntf,
+                    };
                 }
-                let r = r2.sqrt();
-                let n = d / r;
-                let (ma, mb) = (p.mass[ia], p.mass[ib]);
-                let meff = ma * mb / (ma + mb);
-                let wsum = p.w[ia] * p.radius[ia] + p.w[ib] * p.radius[ib];
-                let vrel = p.v[ib] - p.v[ia] - wsum.cross(&n);
-                let out = kernel::contact(&normal, &tang, h, n, rs - r, vrel, meff, dt);
-                *f = out.force;
-                *ntf = out.ntf;
             });
         self.timers.pairs += t.elapsed();
     }
@@ -483,7 +565,8 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let g = self.gravity;
         let p = &mut self.p;
         let (start, entries) = (&self.gather.start, &self.gather.entries);
-        let (pf, pn) = (&self.pairs.force, &self.pairs.ntf);
+        let po = &self.pairs.out;
+        let ch = chunk(p.len());
         let (wf, wn) = (&self.wl.force, &self.wl.ntf);
         p.f.par_iter_mut()
             .zip(p.t.par_iter_mut())
@@ -493,7 +576,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             .zip(p.inv_inertia.par_iter())
             .zip(p.radius.par_iter())
             .enumerate()
-            .with_min_len(2048)
+            .with_min_len(ch)
             .for_each(|(i, ((((((f, t), v), w), m), ii), r))| {
                 let mut fs = V3::zeros();
                 let mut ts = V3::zeros();
@@ -501,12 +584,12 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                     let k = (e >> 2) as usize;
                     match e & 3 {
                         AS_A => {
-                            fs += pf[k];
-                            ts += pn[k];
+                            fs += po[k].f;
+                            ts += po[k].ntf;
                         }
                         AS_B => {
-                            fs -= pf[k];
-                            ts += pn[k];
+                            fs -= po[k].f;
+                            ts += po[k].ntf;
                         }
                         _ => {
                             fs += wf[k];
@@ -601,7 +684,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             counts[1] += 1;
             acc[1].add(self.normal.energy(-gap));
             acc[1].add(self.tangential.energy(&self.pairs.hist[k]));
-            let f = self.pairs.force[k];
+            let f = self.pairs.out[k].f;
             acc[3].add(f.norm());
             // force on b is −f, branch vector a → b is r n: σ += (−f) ⊗ (r n)
             let l = n * r;

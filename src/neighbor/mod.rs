@@ -21,10 +21,21 @@ pub struct PairList<H> {
     pub shift: Vec<V3>,
     /// Contact history.
     pub hist: Vec<H>,
-    /// Force on a from b at the last step (zero if not touching), N.
-    pub force: Vec<V3>,
-    /// n × ft at the last step (torques are R_a and R_b times it).
-    pub ntf: Vec<V3>,
+    /// Force and torque factor of the last step (zero if not touching).
+    pub out: Vec<PairOut>,
+    /// Whether the pair touched at the last step.
+    pub touch: Vec<bool>,
+}
+
+/// What a pair contributes to its two particles: the force on a (b gets −f) and `n × ft`
+/// (the torques on a and b are `R_a` and `R_b` times it). One cache line holds it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C)]
+pub struct PairOut {
+    /// Force on a from b, N.
+    pub f: V3,
+    /// n × ft, N.
+    pub ntf: V3,
 }
 
 /// Wall candidates.
@@ -238,10 +249,10 @@ pub fn build_pairs<H: Copy + Default>(
     let m = out.a.len();
     out.hist.clear();
     out.hist.resize(m, H::default());
-    out.force.clear();
-    out.force.resize(m, V3::zeros());
-    out.ntf.clear();
-    out.ntf.resize(m, V3::zeros());
+    out.out.clear();
+    out.out.resize(m, PairOut::default());
+    out.touch.clear();
+    out.touch.resize(m, false);
 }
 
 /// The 13 half-stencil offsets plus the cell itself.

@@ -97,7 +97,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
             continue;
         }
         let (a, b) = (md.pairs.a[k] as usize, md.pairs.b[k] as usize);
-        let f = md.pairs.force[k];
+        let f = md.pairs.out[k].f;
         let fnm = -f.dot(&n);
         let ft = f + n * fnm;
         let point = md.sbox.wrap(&(p.x[a] + n * (p.radius[a] + 0.5 * gap)));

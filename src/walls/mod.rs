@@ -104,7 +104,8 @@ impl Walls {
             let speed = if self.contacts[w] == 0 && e > 0.0 {
                 self.max_speed
             } else {
-                let strain = self.rate_scale * p.sqrt() * 0.5 * sbox.len()[w / 2] * (e / pa).abs().min(1.0);
+                let strain =
+                    self.rate_scale * p.sqrt() * 0.5 * sbox.len()[w / 2] * (e / pa).abs().min(1.0);
                 let newton = self.gain * e.abs() / (kn * self.contacts[w].max(1) as f64 * dt);
                 strain.min(newton).min(self.max_speed)
             };

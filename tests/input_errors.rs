@@ -1,0 +1,552 @@
+//! Bad inputs are refused before anything runs: exit code 2, a message on stderr naming the
+//! file, the line, the key and what is allowed, and no output directory or file.
+//!
+//! Each case is a small file in `tests/bad_inputs/` named after it. Every test runs the real
+//! binary twice, `granmpi check FILE` and `granmpi --out <fresh temp dir>/out FILE`, from a
+//! fresh working directory, and checks that the working directory is still empty afterwards
+//! (so neither `--out` nor the default `results/<stem>/` was created).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_granmpi");
+
+/// Absolute path of a file of `tests/bad_inputs/`.
+fn bad_input(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/bad_inputs")
+        .join(name)
+}
+
+/// Runs the binary with `args` from the working directory `cwd`.
+fn granmpi(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("cannot start the granmpi binary")
+}
+
+fn dir_entries(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .expect("cannot list the temp dir")
+        .map(|e| e.expect("cannot list the temp dir").path())
+        .collect()
+}
+
+/// What the message of a refused input must contain.
+struct Expect<'a> {
+    /// Line of the offending key in the input file (None: the message names no line).
+    line: Option<usize>,
+    /// The dotted key (None: the message names no key).
+    key: Option<&'a str>,
+    /// Fragments of the message: what is wrong and what is allowed.
+    says: &'a [&'a str],
+}
+
+/// Asserts that `name` is refused by `check` and by a run, as described by `want`.
+fn refused(name: &str, want: Expect) {
+    let input = bad_input(name);
+    assert!(input.is_file(), "missing test input {}", input.display());
+    let input_s = input.to_str().expect("non-UTF-8 path");
+    // The message starts with the file, then `:<line>` when known, then `: key `<key>`: `.
+    let mut head = input_s.to_string();
+    if let Some(l) = want.line {
+        head.push_str(&format!(":{l}"));
+    }
+    head.push_str(": ");
+    if let Some(k) = want.key {
+        head.push_str(&format!("key `{k}`: "));
+    }
+
+    let work = tempfile::tempdir().expect("cannot create a temp dir");
+    let out_dir = work.path().join("out");
+    let out_s = out_dir.to_str().expect("non-UTF-8 path");
+    let runs: [(&str, Vec<&str>); 2] = [
+        ("check", vec!["check", input_s]),
+        ("run", vec!["--out", out_s, input_s]),
+    ];
+    for (what, args) in runs {
+        let o = granmpi(work.path(), &args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let ctx = format!("`granmpi {}` on {name}; stderr:\n{stderr}", args.join(" "));
+        assert_eq!(o.status.code(), Some(2), "{what}: exit code, {ctx}");
+        assert!(
+            stderr.contains(name),
+            "{what}: file name not in the message, {ctx}"
+        );
+        assert!(
+            stderr.contains(&head),
+            "{what}: expected `{head}` (file, line, key) in the message, {ctx}"
+        );
+        if let Some(k) = want.key {
+            assert!(stderr.contains(k), "{what}: key not in the message, {ctx}");
+        }
+        for s in want.says {
+            assert!(
+                stderr.contains(s),
+                "{what}: expected `{s}` in the message, {ctx}"
+            );
+        }
+        assert!(
+            !out_dir.exists(),
+            "{what}: the output directory was created, {ctx}"
+        );
+        assert!(
+            dir_entries(work.path()).is_empty(),
+            "{what}: files were created in the working directory: {:?}, {ctx}",
+            dir_entries(work.path())
+        );
+    }
+}
+
+// ---- unknown, misspelled, mistyped and missing keys (serde) ----
+
+#[test]
+fn unknown_key_top_level() {
+    refused(
+        "unknown_key_top.in",
+        Expect {
+            line: Some(4),
+            key: Some("colour"),
+            says: &[
+                "unknown key `colour`",
+                "allowed keys here: `version`, `title`, `method`",
+            ],
+        },
+    );
+}
+
+#[test]
+fn unknown_key_in_table() {
+    refused(
+        "unknown_key_table.in",
+        Expect {
+            line: Some(16),
+            key: Some("material.stiffness"),
+            says: &[
+                "unknown key `stiffness`",
+                "allowed keys here: `kn`, `kt`, `restitution`",
+            ],
+        },
+    );
+}
+
+#[test]
+fn misspelled_key() {
+    refused(
+        "misspelled_key.in",
+        Expect {
+            line: Some(14),
+            key: Some("material.restitusion"),
+            says: &["did you mean `restitution`?", "allowed keys here: `kn`"],
+        },
+    );
+}
+
+#[test]
+fn wrong_type_string_for_number() {
+    refused(
+        "wrong_type.in",
+        Expect {
+            line: Some(13),
+            key: Some("material.kn"),
+            says: &["invalid type: string", "allowed: a number"],
+        },
+    );
+}
+
+#[test]
+fn missing_material_kn() {
+    refused(
+        "missing_kn.in",
+        Expect {
+            line: Some(12), // the [material] table it belongs in
+            key: Some("material.kn"),
+            says: &["is required", "normal stiffness", "a number > 0"],
+        },
+    );
+}
+
+#[test]
+fn missing_particles_count_for_generated_packing() {
+    refused(
+        "missing_count.in",
+        Expect {
+            line: Some(5), // the [particles] table
+            key: Some("particles.count"),
+            says: &[
+                "is required for a generated packing",
+                "an integer in [1, ",
+                "particles.file",
+            ],
+        },
+    );
+}
+
+// ---- values out of range ----
+
+#[test]
+fn diameter_negative() {
+    refused(
+        "diameter_negative.in",
+        Expect {
+            line: Some(7),
+            key: Some("particles.d_min"),
+            says: &["must be a finite number > 0", "got -0.001"],
+        },
+    );
+}
+
+#[test]
+fn d_max_below_d_min() {
+    refused(
+        "dmax_below_dmin.in",
+        Expect {
+            line: Some(8),
+            key: Some("particles.d_max"),
+            says: &["must be >= d_min (0.001)", "got 0.0005"],
+        },
+    );
+}
+
+#[test]
+fn mu_negative() {
+    refused(
+        "mu_negative.in",
+        Expect {
+            line: Some(15),
+            key: Some("material.mu"),
+            says: &["must be a finite number >= 0", "got -0.1"],
+        },
+    );
+}
+
+#[test]
+fn solid_fraction_zero() {
+    refused(
+        "solid_fraction_zero.in",
+        Expect {
+            line: Some(10),
+            key: Some("particles.solid_fraction"),
+            says: &["must be in (0, 0.4]", "got 0"],
+        },
+    );
+}
+
+#[test]
+fn solid_fraction_too_high() {
+    refused(
+        "solid_fraction_high.in",
+        Expect {
+            line: Some(10),
+            key: Some("particles.solid_fraction"),
+            says: &["must be in (0, 0.4]", "got 0.8"],
+        },
+    );
+}
+
+#[test]
+fn dt_above_stability_limit() {
+    // found after the packing is built (app.rs `resolve`), still located in the input
+    refused(
+        "dt_above_limit.in",
+        Expect {
+            line: Some(22),
+            key: Some("md.dt"),
+            says: &["above the stability limit tc/25", "allowed: (0, "],
+        },
+    );
+}
+
+#[test]
+fn dt_fraction_above_one_25th() {
+    refused(
+        "dt_fraction_above_limit.in",
+        Expect {
+            line: Some(22),
+            key: Some("md.dt_fraction"),
+            says: &["0.05 is above the stability limit", "allowed (0, 0.04]"],
+        },
+    );
+}
+
+#[test]
+fn pressure_negative() {
+    refused(
+        "pressure_negative.in",
+        Expect {
+            line: Some(19),
+            key: Some("stage[0].pressure"),
+            says: &["must be a finite pressure > 0 Pa", "got -100"],
+        },
+    );
+}
+
+#[test]
+fn pressure_zero() {
+    refused(
+        "pressure_zero.in",
+        Expect {
+            line: Some(19),
+            key: Some("stage[0].pressure"),
+            says: &["must be a finite pressure > 0 Pa", "got 0"],
+        },
+    );
+}
+
+#[test]
+fn version_2() {
+    refused(
+        "version_2.in",
+        Expect {
+            line: Some(2),
+            key: Some("version"),
+            says: &["unsupported format version 2", "allowed: 1"],
+        },
+    );
+}
+
+#[test]
+fn method_unknown() {
+    refused(
+        "method_unknown.in",
+        Expect {
+            line: Some(3),
+            key: Some("method"),
+            says: &["unknown method \"fem\"", "allowed: \"md\""],
+        },
+    );
+}
+
+#[test]
+fn method_cd_not_available() {
+    refused(
+        "method_cd.in",
+        Expect {
+            line: Some(3),
+            key: Some("method"),
+            says: &[
+                "\"cd\" (contact dynamics) is not available",
+                "allowed: \"md\"",
+            ],
+        },
+    );
+}
+
+#[test]
+fn cohesion_not_available() {
+    refused(
+        "cohesion_on.in",
+        Expect {
+            line: Some(18),
+            key: Some("effects.cohesion"),
+            says: &["capillary cohesion is not available", "allowed: false"],
+        },
+    );
+}
+
+#[test]
+fn restitution_and_gamma_n_both() {
+    refused(
+        "restitution_and_gamma_n.in",
+        Expect {
+            line: Some(15),
+            key: Some("material.gamma_n"),
+            says: &["give either `restitution` or `gamma_n`, not both"],
+        },
+    );
+}
+
+#[test]
+fn restitution_above_one() {
+    refused(
+        "restitution_high.in",
+        Expect {
+            line: Some(14),
+            key: Some("material.restitution"),
+            says: &["must be in (0, 1]", "got 1.5"],
+        },
+    );
+}
+
+#[test]
+fn box_boundary_unknown() {
+    refused(
+        "boundary_unknown.in",
+        Expect {
+            line: Some(18),
+            key: Some("box.boundary[1]"),
+            says: &[
+                "unknown boundary \"open\"",
+                "allowed: \"walls\", \"periodic\"",
+            ],
+        },
+    );
+}
+
+#[test]
+fn stage_kind_unknown() {
+    refused(
+        "stage_kind_unknown.in",
+        Expect {
+            line: Some(18),
+            key: Some("stage[0].kind"),
+            says: &[
+                "unknown stage kind \"shear\"",
+                "allowed: \"compaction\", \"relaxation\", \"run\"",
+            ],
+        },
+    );
+}
+
+#[test]
+fn compaction_without_pressure() {
+    refused(
+        "compaction_without_pressure.in",
+        Expect {
+            line: Some(17), // the [[stage]] table
+            key: Some("stage[0].pressure"),
+            says: &["is required for a compaction stage", "a number > 0"],
+        },
+    );
+}
+
+#[test]
+fn compaction_with_all_axes_periodic() {
+    refused(
+        "compaction_all_periodic.in",
+        Expect {
+            line: Some(21),
+            key: Some("stage[0].kind"),
+            says: &[
+                "compaction needs walls on at least one axis",
+                "allowed: \"walls\" on at least one axis of box.boundary",
+            ],
+        },
+    );
+}
+
+#[test]
+fn servo_gain_above_one() {
+    refused(
+        "servo_gain_high.in",
+        Expect {
+            line: Some(18),
+            key: Some("walls.servo_gain"),
+            says: &["must be in (0, 1]", "got 2"],
+        },
+    );
+}
+
+// ---- packing files ----
+
+#[test]
+fn packing_file_missing() {
+    refused(
+        "packing_file_missing.in",
+        Expect {
+            line: Some(6),
+            key: Some("particles.file"),
+            says: &["cannot read the packing file", "no_such_packing.csv"],
+        },
+    );
+}
+
+#[test]
+fn csv_wrong_column_count() {
+    refused(
+        "csv_column_count.in",
+        Expect {
+            line: Some(6),
+            key: Some("particles.file"),
+            says: &[
+                "csv_column_count.csv:5: ",
+                "expected 6 or 12 columns (id,radius,density,x,y,z[,vx,vy,vz,wx,wy,wz]), found 5",
+            ],
+        },
+    );
+}
+
+#[test]
+fn csv_not_a_number() {
+    refused(
+        "csv_not_a_number.in",
+        Expect {
+            line: Some(6),
+            key: Some("particles.file"),
+            says: &["csv_not_a_number.csv:4: ", "column 5 `abc` is not a number"],
+        },
+    );
+}
+
+/// The overlap is found once the contact lists exist (app.rs `Job::call`), which formats the
+/// message itself, without the line: see `csv_deep_overlap_names_line` (ignored).
+#[test]
+fn csv_deep_overlap_names_line() {
+    refused(
+        "csv_overlap.in",
+        Expect {
+            line: Some(6),
+            key: Some("particles.file"),
+            says: &["particles 7 and 12", "particles.overlap = \"relax\""],
+        },
+    );
+}
+
+#[test]
+fn periodic_box_too_small_names_key() {
+    refused(
+        "periodic_box_too_small.in",
+        Expect {
+            line: Some(16),
+            key: Some("box.hi"),
+            says: &[
+                "too small along axis 0",
+                "at least 3 × (largest diameter + skin)",
+            ],
+        },
+    );
+}
+
+// ---- a valid input ----
+
+#[test]
+fn valid_input_passes_check() {
+    let input = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/quick/s5.in");
+    let text = std::fs::read_to_string(&input).expect("cannot read inputs/quick/s5.in");
+    let doc: toml::Table = text.parse().expect("inputs/quick/s5.in is not TOML");
+    let count = doc["particles"]["count"]
+        .as_integer()
+        .expect("inputs/quick/s5.in: particles.count");
+    let work = tempfile::tempdir().expect("cannot create a temp dir");
+    let o = granmpi(work.path(), &["check", input.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "check s5.in: stdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    let line = |label: &str| {
+        stdout
+            .lines()
+            .find(|l| l.starts_with(label))
+            .unwrap_or_else(|| panic!("no `{label}` line in:\n{stdout}"))
+            .to_string()
+    };
+    let particles = line("particles ");
+    assert_eq!(
+        particles.split_whitespace().nth(1),
+        Some(count.to_string().as_str()),
+        "particle count: {particles}"
+    );
+    assert!(line("dt ").contains(" s = tc/"), "{stdout}");
+    assert!(line("contact time tc").contains(" s "), "{stdout}");
+    assert!(stdout.contains("stiffness level kn/(p<d>) = "), "{stdout}");
+    assert!(
+        dir_entries(work.path()).is_empty(),
+        "check created files: {:?}",
+        dir_entries(work.path())
+    );
+}
