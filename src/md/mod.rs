@@ -48,8 +48,13 @@ pub struct Vm {
 /// Items per parallel task: about eight tasks per thread, between 64 and 4096 items. The
 /// results do not depend on it (each item is computed alone, sums are in a fixed order).
 fn chunk(n: usize) -> usize {
-    (n / (8 * rayon::current_num_threads())).clamp(64, 4096)
+    (n / (8 * rayon::current_num_threads())).clamp(64, MAX_CHUNK)
 }
+
+/// Largest chunk of a parallel pass.
+const MAX_CHUNK: usize = 4096;
+/// Pairs per block of the two-pass pair kernel (its touching list lives on the stack).
+const SUB_BLOCK: usize = 256;
 
 /// Seconds spent per stage of the step.
 #[derive(Debug, Clone, Default)]
@@ -468,7 +473,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let (normal, tang, dt) = (self.normal, self.tangential, self.dt);
         let (xr, vm) = (&self.xr, &self.vm);
         let pairs = &mut self.pairs;
-        let (a, b, shift) = (&pairs.a, &pairs.b, &pairs.shift);
+        let (a, b, sid, shifts) = (&pairs.a, &pairs.b, &pairs.shift_id, &pairs.shifts);
         let ch = chunk(a.len());
         pairs
             .out
@@ -477,35 +482,60 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             .zip(pairs.touch.par_chunks_mut(ch))
             .enumerate()
             .for_each(|(c, ((out, hist), touch))| {
-                let base = c * ch;
-                for q in 0..out.len() {
-                    let k = base + q;
-                    let (ia, ib) = (a[k] as usize, b[k] as usize);
-                    let (pa, pb) = (&xr[ia], &xr[ib]);
-                    let d = (pb.x - pa.x) + shift[k];
-                    let r2 = d.norm_squared();
-                    let rs = pa.r + pb.r;
-                    if r2 >= rs * rs {
-                        if touch[q] {
-                            touch[q] = false;
-                            out[q] = PairOut::default();
-                            hist[q] = T::History::default();
+                // Sub-blocks small enough that pass 2 finds in L1 what pass 1 loaded.
+                for s0 in (0..out.len()).step_by(SUB_BLOCK) {
+                    let s1 = (s0 + SUB_BLOCK).min(out.len());
+                    let base = c * ch;
+                    // Pass 1: distance test, branch-free collection of the touching pairs;
+                    // a pair that stopped touching loses its force and history.
+                    let mut idx = [0u32; SUB_BLOCK];
+                    let mut nt = 0usize;
+                    for q in s0..s1 {
+                        let k = base + q;
+                        let (pa, pb) = (&xr[a[k] as usize], &xr[b[k] as usize]);
+                        let d = (pb.x - pa.x) + shifts[sid[k] as usize];
+                        let rs = pa.r + pb.r;
+                        let now = d.norm_squared() < rs * rs;
+                        idx[nt] = q as u32;
+                        nt += now as usize;
+                        if now != touch[q] {
+                            touch[q] = now;
+                            if !now {
+                                out[q] = PairOut::default();
+                                hist[q] = T::History::default();
+                            }
                         }
-                        continue;
                     }
-                    touch[q] = true;
-                    let r = r2.sqrt();
-                    let n = d * (1.0 / r);
-                    let (va, vb) = (&vm[ia], &vm[ib]);
-                    let meff = va.m * vb.m / (va.m + vb.m);
-                    let wsum = va.w * pa.r + vb.w * pb.r;
-                    let vrel = vb.v - va.v - wsum.cross(&n);
-                    let o =
-                        kernel::contact(&normal, &tang, &mut hist[q], n, rs - r, vrel, meff, dt);
-                    out[q] = PairOut {
-                        f: o.force,
-                        ntf: o.ntf,
-                    };
+                    // Pass 2: the contact law on the touching pairs only.
+                    for &q in &idx[..nt] {
+                        let q = q as usize;
+                        let k = base + q;
+                        let (ia, ib) = (a[k] as usize, b[k] as usize);
+                        let (pa, pb) = (&xr[ia], &xr[ib]);
+                        let d = (pb.x - pa.x) + shifts[sid[k] as usize];
+                        let r2 = d.norm_squared();
+                        let rs = pa.r + pb.r;
+                        let r = r2.sqrt();
+                        let n = d * (1.0 / r);
+                        let (va, vb) = (&vm[ia], &vm[ib]);
+                        let meff = va.m * vb.m / (va.m + vb.m);
+                        let wsum = va.w * pa.r + vb.w * pb.r;
+                        let vrel = vb.v - va.v - wsum.cross(&n);
+                        let o = kernel::contact(
+                            &normal,
+                            &tang,
+                            &mut hist[q],
+                            n,
+                            rs - r,
+                            vrel,
+                            meff,
+                            dt,
+                        );
+                        out[q] = PairOut {
+                            f: o.force,
+                            ntf: o.ntf,
+                        };
+                    }
                 }
             });
         self.timers.pairs += t.elapsed();
@@ -640,7 +670,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
     #[inline]
     pub fn pair_geometry(&self, k: usize) -> (V3, f64, f64) {
         let (ia, ib) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
-        let d = (self.p.x[ib] - self.p.x[ia]) + self.pairs.shift[k];
+        let d = (self.p.x[ib] - self.p.x[ia]) + self.pairs.shift(k);
         let r = d.norm();
         (d / r, r, r - self.p.radius[ia] - self.p.radius[ib])
     }

@@ -17,14 +17,42 @@ pub struct PairList<H> {
     pub a: Vec<u32>,
     /// Index of b (higher id).
     pub b: Vec<u32>,
-    /// Periodic shift of b, m.
-    pub shift: Vec<V3>,
+    /// Index of the periodic shift of b in `shifts`.
+    pub shift_id: Vec<u16>,
+    /// The distinct shift vectors of this build, m; `shifts[0]` is zero.
+    pub shifts: Vec<V3>,
     /// Contact history.
     pub hist: Vec<H>,
     /// Force and torque factor of the last step (zero if not touching).
     pub out: Vec<PairOut>,
     /// Whether the pair touched at the last step.
     pub touch: Vec<bool>,
+}
+
+impl<H> PairList<H> {
+    /// The periodic shift of pair k.
+    #[inline(always)]
+    pub fn shift(&self, k: usize) -> V3 {
+        self.shifts[self.shift_id[k] as usize]
+    }
+}
+
+/// Index of a shift vector in the table, added when new (a few distinct ones per build).
+fn shift_index(shifts: &mut Vec<V3>, s: V3) -> u16 {
+    if s == V3::zeros() {
+        return 0;
+    }
+    match shifts.iter().position(|t| *t == s) {
+        Some(i) => i as u16,
+        None => {
+            shifts.push(s);
+            assert!(
+                shifts.len() <= u16::MAX as usize,
+                "too many distinct periodic shifts"
+            );
+            (shifts.len() - 1) as u16
+        }
+    }
 }
 
 /// What a pair contributes to its two particles: the force on a (b gets −f) and `n × ft`
@@ -185,7 +213,9 @@ pub fn build_pairs<H: Copy + Default>(
 ) {
     out.a.clear();
     out.b.clear();
-    out.shift.clear();
+    out.shift_id.clear();
+    out.shifts.clear();
+    out.shifts.push(V3::zeros());
     let l = sbox.len();
     let n = grid.n;
     let img: Vec<[i32; 3]> = p.x.iter().map(|x| sbox.image(x)).collect();
@@ -233,11 +263,13 @@ pub fn build_pairs<H: Copy + Default>(
                                 if p.id[i] < p.id[j] {
                                     out.a.push(i as u32);
                                     out.b.push(j as u32);
-                                    out.shift.push(sv);
+                                    let id = shift_index(&mut out.shifts, sv);
+                                    out.shift_id.push(id);
                                 } else {
                                     out.a.push(j as u32);
                                     out.b.push(i as u32);
-                                    out.shift.push(-sv);
+                                    let id = shift_index(&mut out.shifts, -sv);
+                                    out.shift_id.push(id);
                                 }
                             }
                         }
@@ -246,6 +278,18 @@ pub fn build_pairs<H: Copy + Default>(
             }
         }
     }
+    // Order the pairs by a, then by b's id: a particle's pairs as `a` are contiguous and in
+    // partner-id order, so the pair pass reads a's data once and the gather reads them in a row.
+    let mut order: Vec<u32> = (0..out.a.len() as u32).collect();
+    order.sort_unstable_by_key(|&k| (out.a[k as usize], p.id[out.b[k as usize] as usize]));
+    let reorder = |v: &mut Vec<u32>| {
+        let old = std::mem::take(v);
+        v.extend(order.iter().map(|&k| old[k as usize]));
+    };
+    reorder(&mut out.a);
+    reorder(&mut out.b);
+    let old = std::mem::take(&mut out.shift_id);
+    out.shift_id.extend(order.iter().map(|&k| old[k as usize]));
     let m = out.a.len();
     out.hist.clear();
     out.hist.resize(m, H::default());
@@ -462,7 +506,7 @@ mod tests {
                 let (a, b) = (pairs.a[k] as usize, pairs.b[k] as usize);
                 assert!(p.id[a] < p.id[b]);
                 // the shift gives the nearest image
-                let d = p.x[b] - p.x[a] + pairs.shift[k];
+                let d = p.x[b] - p.x[a] + pairs.shift(k);
                 assert!(d.norm() < p.radius[a] + p.radius[b] + skin);
                 (p.id[a], p.id[b])
             })
