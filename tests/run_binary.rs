@@ -1,0 +1,284 @@
+//! The `granmpi` binary end to end: a sample run under `mpirun.mpich` with its HDF5 output
+//! read back, the launcher refusing several ranks cleanly, and the hard cases that must end
+//! a run with a clear message and keep the last good state.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use granmpi::io::h5::{self, partial_name};
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_granmpi")
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Runs a command with a time limit (a hang is a failure, not a stuck CI).
+fn run_with_timeout(cmd: &mut Command, limit: Duration) -> Output {
+    let child = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("cannot start the command");
+    let id = child.id();
+    let start = Instant::now();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    match rx.recv_timeout(limit) {
+        Ok(out) => out.expect("wait failed"),
+        Err(_) => {
+            let _ = Command::new("kill").arg("-9").arg(id.to_string()).status();
+            panic!("command hung for {:?}: {cmd:?}", start.elapsed());
+        }
+    }
+}
+
+fn mpirun() -> &'static str {
+    // the launcher of the MPI library granmpi is built against (Debian: MPICH)
+    "mpirun.mpich"
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+#[test]
+fn quick_s5_runs_under_mpirun_and_writes_a_complete_hdf5_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = run_with_timeout(
+        Command::new(mpirun())
+            .args(["-np", "1", bin(), "--out"])
+            .arg(&out)
+            .arg(root().join("inputs/quick/s5.in")),
+        Duration::from_secs(600),
+    );
+    assert!(
+        o.status.success(),
+        "exit {:?}\n{}\n{}",
+        o.status,
+        stdout(&o),
+        stderr(&o)
+    );
+    let log = std::fs::read_to_string(out.join("log.txt")).unwrap();
+    assert_eq!(log, stdout(&o), "the log file holds what rank 0 printed");
+    for col in [
+        "step",
+        "time",
+        "solid_frac",
+        "p_wall(Pa)",
+        "z",
+        "ke(J)",
+        "unbalanced",
+        "Mpart-steps/s",
+    ] {
+        assert!(log.contains(col), "log column {col} missing");
+    }
+    assert!(log.contains("converged after"), "{log}");
+    assert!(log.contains("# time per stage of the protocol:") && log.contains("pair forces"));
+    let final_h5 = out.join("final.h5");
+    assert!(final_h5.exists() && out.join("stage-1.h5").exists());
+    assert!(!partial_name(&final_h5).exists());
+    let st = h5::read_state(&final_h5).unwrap();
+    assert!(st.meta.converged);
+    assert_eq!(st.meta.method, "md");
+    assert_eq!(st.meta.version, env!("CARGO_PKG_VERSION"));
+    assert!(
+        st.meta.input.contains("S5 quick"),
+        "the input text is stored"
+    );
+    let mut ids = st.particles.id.clone();
+    ids.sort_unstable();
+    assert_eq!(ids, (1..=800).collect::<Vec<u64>>());
+    assert!(st.particle_rank.iter().all(|&r| r == 0));
+    // each contact once, walls marked by 2^64 - 1 - w
+    let mut keys: Vec<(u64, u64)> = st
+        .contacts
+        .i
+        .iter()
+        .copied()
+        .zip(st.contacts.j.iter().copied())
+        .collect();
+    let n = keys.len();
+    keys.sort_unstable();
+    keys.dedup();
+    assert_eq!(keys.len(), n, "a contact appears twice");
+    assert!(
+        st.contacts.j.iter().any(|&j| j > u64::MAX - 6),
+        "wall contacts present"
+    );
+    assert!(st.contacts.gap.iter().all(|&g| g < 0.0));
+    // every dataset carries units
+    let file = hdf5::File::open(&final_h5).unwrap();
+    for g in ["particles", "contacts"] {
+        let grp = file.group(g).unwrap();
+        for name in grp.member_names().unwrap() {
+            let u = grp
+                .dataset(&name)
+                .unwrap()
+                .attr("units")
+                .unwrap()
+                .read_scalar::<hdf5::types::VarLenUnicode>()
+                .unwrap();
+            assert!(!u.is_empty(), "{g}/{name} has empty units");
+        }
+    }
+    assert_eq!(
+        file.group("particles")
+            .unwrap()
+            .dataset("stress")
+            .unwrap()
+            .shape(),
+        vec![800, 3, 3]
+    );
+}
+
+#[test]
+fn several_ranks_are_refused_with_one_message_and_no_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_with_timeout(
+        Command::new(mpirun())
+            .args(["-np", "2", bin(), "--out"])
+            .arg(dir.path().join("out"))
+            .arg(root().join("inputs/quick/s5.in")),
+        Duration::from_secs(120),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert_eq!(
+        e.matches("granmpi: error:").count(),
+        1,
+        "one message from rank 0: {e}"
+    );
+    assert!(e.contains("one MPI rank"));
+    assert!(!dir.path().join("out").exists());
+}
+
+#[test]
+fn version_and_help() {
+    let o = Command::new(bin()).arg("--version").output().unwrap();
+    assert!(o.status.success());
+    assert!(stdout(&o).contains(env!("CARGO_PKG_VERSION")));
+    let o = Command::new(bin()).arg("--help").output().unwrap();
+    let h = stdout(&o);
+    for s in ["check", "--out", "--threads", "Examples", "Exit codes"] {
+        assert!(h.contains(s), "--help lacks {s}");
+    }
+}
+
+/// Writes a CSV packing and an input around it; returns the input path.
+fn scene(dir: &Path, csv: &str, extra_particles: &str, box_: &str, steps: u64) -> PathBuf {
+    std::fs::write(dir.join("p.csv"), csv).unwrap();
+    let text = format!(
+        r#"version = 1
+method = "md"
+[particles]
+file = "p.csv"
+{extra_particles}
+[material]
+kn = 1000.0
+restitution = 0.5
+mu = 0.4
+[box]
+{box_}
+[md]
+dt_fraction = 0.02
+[[stage]]
+kind = "run"
+steps = {steps}
+[output]
+log_every = 100
+"#
+    );
+    let p = dir.join("scene.in");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+const WALLED: &str =
+    "boundary = [\"walls\", \"walls\", \"walls\"]\nlo = [0.0, 0.0, 0.0]\nhi = [0.01, 0.01, 0.01]";
+
+#[test]
+fn a_particle_escaping_through_a_wall_ends_the_run_with_its_id_step_and_position() {
+    let dir = tempfile::tempdir().unwrap();
+    // particle 2 flies at 50 m/s into the x-hi wall: soft contacts cannot stop it
+    let csv = "id,radius,density,x,y,z,vx,vy,vz,wx,wy,wz\n1,0.001,2600,0.005,0.005,0.005,0,0,0,0,0,0\n2,0.001,2600,0.008,0.005,0.005,50,0,0,0,0,0\n";
+    let input = scene(dir.path(), csv, "", WALLED, 5000);
+    let out = dir.path().join("out");
+    let o = run_with_timeout(
+        Command::new(bin()).arg("--out").arg(&out).arg(&input),
+        Duration::from_secs(120),
+    );
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("particle 2 escaped through wall 1 (x hi) at step"),
+        "{e}"
+    );
+    assert!(e.contains("position ["), "{e}");
+    assert!(e.contains("last_good.h5"), "{e}");
+    let good = h5::read_state(&out.join("last_good.h5")).unwrap();
+    assert_eq!(good.particles.id.len(), 2);
+    assert!(
+        good.particles.position.iter().all(|x| x[0] <= 0.01),
+        "the kept state is a good one"
+    );
+    assert!(!out.join("final.h5").exists());
+}
+
+#[test]
+fn a_non_finite_force_ends_the_run_with_the_particle_and_step() {
+    let dir = tempfile::tempdir().unwrap();
+    // two spheres at the same centre: the contact normal is undefined (0/0)
+    let csv =
+        "id,radius,density,x,y,z\n1,0.001,2600,0.005,0.005,0.005\n2,0.001,2600,0.005,0.005,0.005\n";
+    let input = scene(dir.path(), csv, "max_overlap = 10.0", "boundary = [\"periodic\", \"periodic\", \"periodic\"]\nlo = [0.0, 0.0, 0.0]\nhi = [0.01, 0.01, 0.01]", 100);
+    let out = dir.path().join("out");
+    let o = run_with_timeout(
+        Command::new(bin()).arg("--out").arg(&out).arg(&input),
+        Duration::from_secs(120),
+    );
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("non-finite force or velocity at step"), "{e}");
+    assert!(e.contains("particle 1") || e.contains("particle 2"), "{e}");
+    assert!(out.join("last_good.h5").exists());
+    assert!(!out.join("final.h5").exists());
+}
+
+#[test]
+fn deep_overlaps_are_relaxed_when_asked_and_the_run_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    // overlap of half a radius, far above max_overlap = 0.05
+    let csv = "id,radius,density,x,y,z\n1,0.001,2600,0.00475,0.005,0.005\n2,0.001,2600,0.00625,0.005,0.005\n";
+    let input = scene(dir.path(), csv, "overlap = \"relax\"", WALLED, 200);
+    let out = dir.path().join("out");
+    let o = run_with_timeout(
+        Command::new(bin()).arg("--out").arg(&out).arg(&input),
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("relaxed the deep overlaps"),
+        "{}",
+        stdout(&o)
+    );
+    let st = h5::read_state(&out.join("final.h5")).unwrap();
+    for g in &st.contacts.gap {
+        assert!(*g > -0.05 * 0.001, "overlap {g} left");
+    }
+    assert!(st
+        .particles
+        .velocity
+        .iter()
+        .all(|v| v.iter().all(|c| c.is_finite())));
+}
