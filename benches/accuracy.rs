@@ -31,13 +31,34 @@ fn collision(e: f64, frac: f64) -> (f64, f64, f64) {
     let meff = 0.5 * p.mass[0];
     let kn = 1000.0;
     let tc = std::f64::consts::PI / (kn / meff).sqrt();
-    let m = Material { kn, kt: 0.0, damping: Damping::Restitution(e), gamma_t: None, mu: 0.0, normal_clamp: false };
-    let sbox = SimBox { lo: V3::zeros(), hi: V3::repeat(0.02), periodic: [true; 3] };
+    let m = Material {
+        kn,
+        kt: 0.0,
+        damping: Damping::Restitution(e),
+        gamma_t: None,
+        mu: 0.0,
+        normal_clamp: false,
+    };
+    let sbox = SimBox {
+        lo: V3::zeros(),
+        hi: V3::repeat(0.02),
+        periodic: [true; 3],
+    };
     let walls = Walls::new(&sbox, 0.01, 1.0, 0.0);
-    let mut md = Md::new(p, sbox, walls, LinearDashpot::new(&m), Off, None, frac * tc, 1e-4);
+    let mut md = Md::new(
+        p,
+        sbox,
+        walls,
+        LinearDashpot::new(&m),
+        Off,
+        None,
+        frac * tc,
+        1e-4,
+    );
     md.setup(&Serial).unwrap();
     let energy = |md: &Md<LinearDashpot, Off>| {
-        let mut s = 0.5 * md.p.mass[0] * md.p.v[0].norm_squared() + 0.5 * md.p.mass[1] * md.p.v[1].norm_squared();
+        let mut s = 0.5 * md.p.mass[0] * md.p.v[0].norm_squared()
+            + 0.5 * md.p.mass[1] * md.p.v[1].norm_squared();
         let (_, _, g) = md.pair_geometry(0);
         if g < 0.0 {
             s += md.normal.energy(-g);
@@ -108,7 +129,10 @@ log_every = 100000
         let v = std::f64::consts::PI * (2.0 * st.particles.radius[i]).powi(3) / (6.0 * nu);
         sum += v * st.particles.pressure[i] / vbox;
     }
-    let fs: Vec<f64> = (0..st.contacts.i.len()).filter(|&c| st.contacts.j[c] < u64::MAX - 6).map(|c| st.contacts.fnormal[c]).collect();
+    let fs: Vec<f64> = (0..st.contacts.i.len())
+        .filter(|&c| st.contacts.j[c] < u64::MAX - 6)
+        .map(|c| st.contacts.fnormal[c])
+        .collect();
     let mean = fs.iter().sum::<f64>() / fs.len() as f64;
     let weak = fs.iter().filter(|&&f| f < mean).count() as f64 / fs.len() as f64;
     let overlap = -st.contacts.gap.iter().sum::<f64>() / st.contacts.gap.len() as f64 / 1.5e-3;
@@ -127,8 +151,17 @@ log_every = 100000
 
 fn main() {
     println!("# 1. time step dt/tc: two-sphere collision (kn 1000 N/m, d 2 mm, v 0.02 m/s)");
-    println!("{:>8} {:>14} {:>16} {:>16}", "dt/tc", "|de|/e (e=0.5)", "energy err (e=1)", "s per collision");
-    for frac in [1.0 / 25.0, 1.0 / 50.0, 1.0 / 100.0, 1.0 / 200.0, 1.0 / 400.0] {
+    println!(
+        "{:>8} {:>14} {:>16} {:>16}",
+        "dt/tc", "|de|/e (e=0.5)", "energy err (e=1)", "s per collision"
+    );
+    for frac in [
+        1.0 / 25.0,
+        1.0 / 50.0,
+        1.0 / 100.0,
+        1.0 / 200.0,
+        1.0 / 400.0,
+    ] {
         let (de, _, _) = collision(0.5, frac);
         let (_, err, secs) = collision(1.0, frac);
         println!("{frac:>8.4} {de:>14.3e} {err:>16.3e} {secs:>16.3e}");
@@ -141,12 +174,22 @@ fn main() {
     println!("{:>22} {head}", "max_unbal, max_ke");
     for (u, k) in [(1e-2, 1e-1), (3e-3, 3e-2), (1e-3, 1e-2), (3e-4, 1e-3)] {
         let extra = format!("max_unbalanced = {u}\nmax_ke_ratio = {k}");
-        println!("{:>22} {}", format!("{u:.0e}, {k:.0e}"), compaction(&extra, 1000.0));
+        println!(
+            "{:>22} {}",
+            format!("{u:.0e}, {k:.0e}"),
+            compaction(&extra, 1000.0)
+        );
     }
-    println!("\n# 3. stiffness level kn/(p<d>) at p = 100 Pa, <d> = 1.5 mm (thresholds 1e-3, 1e-2)");
+    println!(
+        "\n# 3. stiffness level kn/(p<d>) at p = 100 Pa, <d> = 1.5 mm (thresholds 1e-3, 1e-2)"
+    );
     println!("{:>22} {head}", "kn (level)");
     for kn in [300.0, 1000.0, 3000.0, 10000.0] {
         let extra = "max_unbalanced = 1e-3\nmax_ke_ratio = 1e-2";
-        println!("{:>22} {}", format!("{kn} ({:.1e})", kn / (100.0 * 1.5e-3)), compaction(extra, kn));
+        println!(
+            "{:>22} {}",
+            format!("{kn} ({:.1e})", kn / (100.0 * 1.5e-3)),
+            compaction(extra, kn)
+        );
     }
 }

@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
 use crate::laws::{NormalLaw, TangentialLaw};
-use crate::neighbor::{self, CellGrid, Gather, PairList, PairOut, WallList, AS_A, AS_B};
+use crate::neighbor::{self, CellGrid, Gather, PairList, PairOut, WallList, AS_B};
 use crate::particles::{Particles, V3};
 use crate::walls::Walls;
 
@@ -470,74 +470,32 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
     /// Every pair of the list once: force and n × ft into the list, history updated.
     pub fn pair_forces(&mut self) {
         let t = Instant::now();
-        let (normal, tang, dt) = (self.normal, self.tangential, self.dt);
-        let (xr, vm) = (&self.xr, &self.vm);
         let pairs = &mut self.pairs;
-        let (a, b, sid, shifts) = (&pairs.a, &pairs.b, &pairs.shift_id, &pairs.shifts);
-        let ch = chunk(a.len());
-        pairs
-            .out
-            .par_chunks_mut(ch)
-            .zip(pairs.hist.par_chunks_mut(ch))
-            .zip(pairs.touch.par_chunks_mut(ch))
-            .enumerate()
-            .for_each(|(c, ((out, hist), touch))| {
-                // Sub-blocks small enough that pass 2 finds in L1 what pass 1 loaded.
-                for s0 in (0..out.len()).step_by(SUB_BLOCK) {
-                    let s1 = (s0 + SUB_BLOCK).min(out.len());
-                    let base = c * ch;
-                    // Pass 1: distance test, branch-free collection of the touching pairs;
-                    // a pair that stopped touching loses its force and history.
-                    let mut idx = [0u32; SUB_BLOCK];
-                    let mut nt = 0usize;
-                    for q in s0..s1 {
-                        let k = base + q;
-                        let (pa, pb) = (&xr[a[k] as usize], &xr[b[k] as usize]);
-                        let d = (pb.x - pa.x) + shifts[sid[k] as usize];
-                        let rs = pa.r + pb.r;
-                        let now = d.norm_squared() < rs * rs;
-                        idx[nt] = q as u32;
-                        nt += now as usize;
-                        if now != touch[q] {
-                            touch[q] = now;
-                            if !now {
-                                out[q] = PairOut::default();
-                                hist[q] = T::History::default();
-                            }
-                        }
-                    }
-                    // Pass 2: the contact law on the touching pairs only.
-                    for &q in &idx[..nt] {
-                        let q = q as usize;
-                        let k = base + q;
-                        let (ia, ib) = (a[k] as usize, b[k] as usize);
-                        let (pa, pb) = (&xr[ia], &xr[ib]);
-                        let d = (pb.x - pa.x) + shifts[sid[k] as usize];
-                        let r2 = d.norm_squared();
-                        let rs = pa.r + pb.r;
-                        let r = r2.sqrt();
-                        let n = d * (1.0 / r);
-                        let (va, vb) = (&vm[ia], &vm[ib]);
-                        let meff = va.m * vb.m / (va.m + vb.m);
-                        let wsum = va.w * pa.r + vb.w * pb.r;
-                        let vrel = vb.v - va.v - wsum.cross(&n);
-                        let o = kernel::contact(
-                            &normal,
-                            &tang,
-                            &mut hist[q],
-                            n,
-                            rs - r,
-                            vrel,
-                            meff,
-                            dt,
-                        );
-                        out[q] = PairOut {
-                            f: o.force,
-                            ntf: o.ntf,
-                        };
-                    }
-                }
-            });
+        let ctx = PairCtx {
+            normal: self.normal,
+            tang: self.tangential,
+            dt: self.dt,
+            xr: &self.xr,
+            vm: &self.vm,
+            a: &pairs.a,
+            b: &pairs.b,
+            sid: &pairs.shift_id,
+            shifts: &pairs.shifts,
+            a_start: &pairs.a_start,
+        };
+        let n = self.p.len();
+        let leaf = chunk(n);
+        pair_range(
+            &ctx,
+            0,
+            n,
+            &mut self.p.f,
+            &mut self.p.t,
+            &mut pairs.out,
+            &mut pairs.hist,
+            &mut pairs.touch,
+            leaf,
+        );
         self.timers.pairs += t.elapsed();
     }
 
@@ -587,8 +545,9 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         self.timers.walls += t.elapsed();
     }
 
-    /// Each particle sums its contacts in partner-id order; then, if `kick`, the second half
-    /// kick.
+    /// Each particle sums its contacts in a fixed order (the pairs where it is `a`, summed by
+    /// the pair pass in partner-id order; then those where it is `b`, in partner-id order;
+    /// then its walls); then, if `kick`, the second half kick.
     pub fn gather_and_kick(&mut self, kick: bool) {
         let t = Instant::now();
         let h = 0.5 * self.dt;
@@ -608,15 +567,12 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             .enumerate()
             .with_min_len(ch)
             .for_each(|(i, ((((((f, t), v), w), m), ii), r))| {
-                let mut fs = V3::zeros();
-                let mut ts = V3::zeros();
+                // the pair pass left the sum over the pairs where i is `a` in f and t
+                let mut fs = *f;
+                let mut ts = *t;
                 for &e in &entries[start[i] as usize..start[i + 1] as usize] {
                     let k = (e >> 2) as usize;
                     match e & 3 {
-                        AS_A => {
-                            fs += po[k].f;
-                            ts += po[k].ntf;
-                        }
                         AS_B => {
                             fs -= po[k].f;
                             ts += po[k].ntf;
@@ -772,5 +728,110 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         };
         self.timers.stats += t.elapsed();
         s
+    }
+}
+
+/// What the pair pass reads.
+struct PairCtx<'a, N, T> {
+    normal: N,
+    tang: T,
+    dt: f64,
+    xr: &'a [Xr],
+    vm: &'a [Vm],
+    a: &'a [u32],
+    b: &'a [u32],
+    sid: &'a [u16],
+    shifts: &'a [V3],
+    a_start: &'a [u32],
+}
+
+/// The pairs whose `a` lies in particles `p0..p1` (their slices of the pair arrays, and the
+/// particles' force and torque slices), split in halves in parallel down to `leaf` particles.
+#[allow(clippy::too_many_arguments)]
+fn pair_range<N: NormalLaw, T: TangentialLaw>(
+    ctx: &PairCtx<N, T>,
+    p0: usize,
+    p1: usize,
+    f: &mut [V3],
+    t: &mut [V3],
+    out: &mut [PairOut],
+    hist: &mut [T::History],
+    touch: &mut [bool],
+    leaf: usize,
+) {
+    if p1 - p0 > leaf {
+        let mid = (p0 + p1) / 2;
+        let cut = (ctx.a_start[mid] - ctx.a_start[p0]) as usize;
+        let (f1, f2) = f.split_at_mut(mid - p0);
+        let (t1, t2) = t.split_at_mut(mid - p0);
+        let (o1, o2) = out.split_at_mut(cut);
+        let (h1, h2) = hist.split_at_mut(cut);
+        let (c1, c2) = touch.split_at_mut(cut);
+        rayon::join(
+            || pair_range(ctx, p0, mid, f1, t1, o1, h1, c1, leaf),
+            || pair_range(ctx, mid, p1, f2, t2, o2, h2, c2, leaf),
+        );
+        return;
+    }
+    let (a, b, sid, shifts, xr, vm) = (ctx.a, ctx.b, ctx.sid, ctx.shifts, ctx.xr, ctx.vm);
+    let base = ctx.a_start[p0] as usize;
+    // The pairs of each particle as `a` are summed here, in list order (by partner id).
+    f.fill(V3::zeros());
+    t.fill(V3::zeros());
+    for s0 in (0..out.len()).step_by(SUB_BLOCK) {
+        let s1 = (s0 + SUB_BLOCK).min(out.len());
+        // Pass 1: distance test, branch-free collection of the touching pairs; a pair
+        // that stopped touching loses its force and history.
+        let mut idx = [0u32; SUB_BLOCK];
+        let mut nt = 0usize;
+        for q in s0..s1 {
+            let k = base + q;
+            let (pa, pb) = (&xr[a[k] as usize], &xr[b[k] as usize]);
+            let d = (pb.x - pa.x) + shifts[sid[k] as usize];
+            let rs = pa.r + pb.r;
+            let now = d.norm_squared() < rs * rs;
+            idx[nt] = q as u32;
+            nt += now as usize;
+            if now != touch[q] {
+                touch[q] = now;
+                if !now {
+                    out[q] = PairOut::default();
+                    hist[q] = T::History::default();
+                }
+            }
+        }
+        // Pass 2: the contact law on the touching pairs only (block sub-lists small enough
+        // that it finds in L1 what pass 1 loaded).
+        for &q in &idx[..nt] {
+            let q = q as usize;
+            let k = base + q;
+            let (ia, ib) = (a[k] as usize, b[k] as usize);
+            let (pa, pb) = (&xr[ia], &xr[ib]);
+            let d = (pb.x - pa.x) + shifts[sid[k] as usize];
+            let r2 = d.norm_squared();
+            let rs = pa.r + pb.r;
+            let r = r2.sqrt();
+            let n = d * (1.0 / r);
+            let (va, vb) = (&vm[ia], &vm[ib]);
+            let meff = va.m * vb.m / (va.m + vb.m);
+            let wsum = va.w * pa.r + vb.w * pb.r;
+            let vrel = vb.v - va.v - wsum.cross(&n);
+            let o = kernel::contact(
+                &ctx.normal,
+                &ctx.tang,
+                &mut hist[q],
+                n,
+                rs - r,
+                vrel,
+                meff,
+                ctx.dt,
+            );
+            out[q] = PairOut {
+                f: o.force,
+                ntf: o.ntf,
+            };
+            f[ia - p0] += o.force;
+            t[ia - p0] += o.ntf;
+        }
     }
 }

@@ -27,6 +27,8 @@ pub struct PairList<H> {
     pub out: Vec<PairOut>,
     /// Whether the pair touched at the last step.
     pub touch: Vec<bool>,
+    /// Pairs are sorted by a: those of particle i are `a_start[i]..a_start[i + 1]`.
+    pub a_start: Vec<u32>,
 }
 
 impl<H> PairList<H> {
@@ -83,8 +85,8 @@ pub struct WallList<H> {
     pub fnormal: Vec<f64>,
 }
 
-/// For each particle, its contacts in a fixed order (by partner id): entries are
-/// `index << 2 | kind`, kind 0 = pair as a, 1 = pair as b, 2 = wall.
+/// For each particle, the contacts summed by the gather pass, in a fixed order (by partner
+/// id, walls last): entries are `index << 2 | kind`, kind 1 = pair as b, 2 = wall.
 #[derive(Debug, Clone, Default)]
 pub struct Gather {
     /// Offsets, len N + 1.
@@ -93,8 +95,6 @@ pub struct Gather {
     pub entries: Vec<u32>,
 }
 
-/// Entry kind: the particle is `a` of pair k.
-pub const AS_A: u32 = 0;
 /// Entry kind: the particle is `b` of pair k.
 pub const AS_B: u32 = 1;
 /// Entry kind: wall contact k.
@@ -291,6 +291,14 @@ pub fn build_pairs<H: Copy + Default>(
     let old = std::mem::take(&mut out.shift_id);
     out.shift_id.extend(order.iter().map(|&k| old[k as usize]));
     let m = out.a.len();
+    out.a_start.clear();
+    out.a_start.resize(p.len() + 1, 0);
+    for &a in &out.a {
+        out.a_start[a as usize + 1] += 1;
+    }
+    for i in 0..p.len() {
+        out.a_start[i + 1] += out.a_start[i];
+    }
     out.hist.clear();
     out.hist.resize(m, H::default());
     out.out.clear();
@@ -353,13 +361,14 @@ pub fn build_walls<H: Copy + Default>(
     out.fnormal.resize(m, 0.0);
 }
 
-/// Builds the per-particle gather lists, sorted by partner id (walls last, by wall index).
+/// Builds the per-particle gather lists: the pairs where the particle is `b`, sorted by
+/// partner id, then its walls. (Its pairs as `a` are summed in the pair pass itself, in the
+/// order of the list: by partner id.)
 pub fn build_gather<H>(p: &Particles, pairs: &PairList<H>, walls: &WallList<H>, out: &mut Gather) {
     let n = p.len();
     out.start.clear();
     out.start.resize(n + 1, 0);
     for k in 0..pairs.a.len() {
-        out.start[pairs.a[k] as usize + 1] += 1;
         out.start[pairs.b[k] as usize + 1] += 1;
     }
     for &i in &walls.p {
@@ -380,7 +389,6 @@ pub fn build_gather<H>(p: &Particles, pairs: &PairList<H>, walls: &WallList<H>, 
     };
     for k in 0..pairs.a.len() {
         let (a, b) = (pairs.a[k] as usize, pairs.b[k] as usize);
-        put(a, (k as u32) << 2 | AS_A, p.id[b], &mut next);
         put(b, (k as u32) << 2 | AS_B, p.id[a], &mut next);
     }
     for k in 0..walls.p.len() {
