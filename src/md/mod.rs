@@ -786,6 +786,7 @@ fn pair_range<N: NormalLaw, T: TangentialLaw>(
         let mut nt = 0usize;
         for q in s0..s1 {
             let k = base + q;
+            prefetch(xr, b.get(k + PREFETCH).map(|&j| j as usize));
             let (pa, pb) = (&xr[a[k] as usize], &xr[b[k] as usize]);
             let d = (pb.x - pa.x) + shifts[sid[k] as usize];
             let rs = pa.r + pb.r;
@@ -802,9 +803,10 @@ fn pair_range<N: NormalLaw, T: TangentialLaw>(
         }
         // Pass 2: the contact law on the touching pairs only (block sub-lists small enough
         // that it finds in L1 what pass 1 loaded).
-        for &q in &idx[..nt] {
+        for (u, &q) in idx[..nt].iter().enumerate() {
             let q = q as usize;
             let k = base + q;
+            prefetch(vm, idx.get(u + PREFETCH).filter(|_| u + PREFETCH < nt).map(|&q2| b[base + q2 as usize] as usize));
             let (ia, ib) = (a[k] as usize, b[k] as usize);
             let (pa, pb) = (&xr[ia], &xr[ib]);
             let d = (pb.x - pa.x) + shifts[sid[k] as usize];
@@ -834,4 +836,19 @@ fn pair_range<N: NormalLaw, T: TangentialLaw>(
             t[ia - p0] += o.ntf;
         }
     }
+}
+
+/// How many items ahead the pair pass asks for a particle's data.
+const PREFETCH: usize = 8;
+
+/// Hints the cache that `v[i]` will be read soon (no effect on results).
+#[inline(always)]
+fn prefetch<X>(v: &[X], i: Option<usize>) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(x) = i.and_then(|i| v.get(i)) {
+        // SAFETY: a prefetch of a valid address; it reads nothing and writes nothing.
+        unsafe { std::arch::x86_64::_mm_prefetch(x as *const X as *const i8, std::arch::x86_64::_MM_HINT_T0) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (v, i);
 }
