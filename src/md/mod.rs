@@ -503,45 +503,50 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
     pub fn wall_forces(&mut self) {
         let t = Instant::now();
         let (normal, tang, dt) = (self.normal, self.wall_tangential, self.dt);
-        let p = &self.p;
+        let (xr, vm) = (&self.xr, &self.vm);
         let sbox = &self.sbox;
         let vel = self.walls.vel;
-        for k in 0..self.wl.p.len() {
-            let i = self.wl.p[k] as usize;
-            let w = self.wl.wall[k] as usize;
-            let ax = w / 2;
-            let h = if w % 2 == 0 {
-                p.x[i][ax] - sbox.lo[ax]
-            } else {
-                sbox.hi[ax] - p.x[i][ax]
-            };
-            let ov = p.radius[i] - h;
-            if ov <= 0.0 {
-                self.wl.force[k] = V3::zeros();
-                self.wl.ntf[k] = V3::zeros();
-                self.wl.fnormal[k] = 0.0;
-                self.wl.hist[k] = T::History::default();
-                continue;
-            }
-            let mut n = V3::zeros();
-            n[ax] = if w % 2 == 0 { -1.0 } else { 1.0 };
-            let mut vw = V3::zeros();
-            vw[ax] = vel[w];
-            let vrel = vw - p.v[i] - (p.w[i] * p.radius[i]).cross(&n);
-            let out = kernel::contact(
-                &normal,
-                &tang,
-                &mut self.wl.hist[k],
-                n,
-                ov,
-                vrel,
-                p.mass[i],
-                dt,
-            );
-            self.wl.force[k] = out.force;
-            self.wl.ntf[k] = out.ntf;
-            self.wl.fnormal[k] = out.fnormal;
-        }
+        let wl = &mut self.wl;
+        let (pid, wid) = (&wl.p, &wl.wall);
+        let ch = chunk(pid.len());
+        wl.force
+            .par_chunks_mut(ch)
+            .zip(wl.ntf.par_chunks_mut(ch))
+            .zip(wl.fnormal.par_chunks_mut(ch))
+            .zip(wl.hist.par_chunks_mut(ch))
+            .enumerate()
+            .for_each(|(c, (((force, ntf), fnormal), hist))| {
+                for q in 0..force.len() {
+                    let k = c * ch + q;
+                    let i = pid[k] as usize;
+                    let w = wid[k] as usize;
+                    let ax = w / 2;
+                    let (x, r) = (xr[i].x, xr[i].r);
+                    let h = if w % 2 == 0 {
+                        x[ax] - sbox.lo[ax]
+                    } else {
+                        sbox.hi[ax] - x[ax]
+                    };
+                    let ov = r - h;
+                    if ov <= 0.0 {
+                        force[q] = V3::zeros();
+                        ntf[q] = V3::zeros();
+                        fnormal[q] = 0.0;
+                        hist[q] = T::History::default();
+                        continue;
+                    }
+                    let mut n = V3::zeros();
+                    n[ax] = if w % 2 == 0 { -1.0 } else { 1.0 };
+                    let mut vw = V3::zeros();
+                    vw[ax] = vel[w];
+                    let vrel = vw - vm[i].v - (vm[i].w * r).cross(&n);
+                    let out =
+                        kernel::contact(&normal, &tang, &mut hist[q], n, ov, vrel, vm[i].m, dt);
+                    force[q] = out.force;
+                    ntf[q] = out.ntf;
+                    fnormal[q] = out.fnormal;
+                }
+            });
         self.timers.walls += t.elapsed();
     }
 
@@ -806,7 +811,12 @@ fn pair_range<N: NormalLaw, T: TangentialLaw>(
         for (u, &q) in idx[..nt].iter().enumerate() {
             let q = q as usize;
             let k = base + q;
-            prefetch(vm, idx.get(u + PREFETCH).filter(|_| u + PREFETCH < nt).map(|&q2| b[base + q2 as usize] as usize));
+            prefetch(
+                vm,
+                idx.get(u + PREFETCH)
+                    .filter(|_| u + PREFETCH < nt)
+                    .map(|&q2| b[base + q2 as usize] as usize),
+            );
             let (ia, ib) = (a[k] as usize, b[k] as usize);
             let (pa, pb) = (&xr[ia], &xr[ib]);
             let d = (pb.x - pa.x) + shifts[sid[k] as usize];
@@ -847,7 +857,12 @@ fn prefetch<X>(v: &[X], i: Option<usize>) {
     #[cfg(target_arch = "x86_64")]
     if let Some(x) = i.and_then(|i| v.get(i)) {
         // SAFETY: a prefetch of a valid address; it reads nothing and writes nothing.
-        unsafe { std::arch::x86_64::_mm_prefetch(x as *const X as *const i8, std::arch::x86_64::_MM_HINT_T0) };
+        unsafe {
+            std::arch::x86_64::_mm_prefetch(
+                x as *const X as *const i8,
+                std::arch::x86_64::_MM_HINT_T0,
+            )
+        };
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (v, i);
