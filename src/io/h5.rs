@@ -269,18 +269,8 @@ fn write_groups(
     collective: bool,
     tmp: &Path,
 ) -> Result<(), IoError> {
-    let e = |x: hdf5::Error| err(tmp, x);
     let p = &s.particles;
-    let g = file.create_group("particles").map_err(e)?;
-    let (off, tot) = layout(driver, p.id.len());
-    let ranks = vec![rank; p.id.len()];
-    let w = Rows {
-        group: &g,
-        off,
-        tot,
-        collective,
-        file: tmp,
-    };
+    let w = Rows::open(file, "particles", p.id.len(), driver, collective, tmp)?;
     w.put("id", &p.id, 1, "1")?;
     w.put("radius", &p.radius, 1, "m")?;
     w.put("density", &p.density, 1, "kg/m^3")?;
@@ -289,19 +279,10 @@ fn write_groups(
     w.put("angular_velocity", flat3(&p.angular_velocity), 3, "rad/s")?;
     w.put("stress", flat9(&p.stress), 9, "Pa")?;
     w.put("pressure", &p.pressure, 1, "Pa")?;
-    w.put("rank", &ranks, 1, "1")?;
+    w.put("rank", &vec![rank; p.id.len()], 1, "1")?;
 
     let c = &s.contacts;
-    let g = file.create_group("contacts").map_err(e)?;
-    let (off, tot) = layout(driver, c.i.len());
-    let ranks = vec![rank; c.i.len()];
-    let w = Rows {
-        group: &g,
-        off,
-        tot,
-        collective,
-        file: tmp,
-    };
+    let w = Rows::open(file, "contacts", c.i.len(), driver, collective, tmp)?;
     w.put("i", &c.i, 1, "1")?;
     w.put("j", &c.j, 1, "1")?;
     w.put("point", flat3(&c.point), 3, "m")?;
@@ -310,7 +291,7 @@ fn write_groups(
     w.put("ft", flat3(&c.ft), 3, "N")?;
     w.put("gap", &c.gap, 1, "m")?;
     w.put("history", flat3(&c.history), 3, "m")?;
-    w.put("rank", &ranks, 1, "1")?;
+    w.put("rank", &vec![rank; c.i.len()], 1, "1")?;
     Ok(())
 }
 
@@ -334,14 +315,34 @@ fn str_attr(loc: &hdf5::Location, name: &str, v: &str) -> hdf5::Result<()> {
 }
 
 struct Rows<'a> {
-    group: &'a Group,
+    group: Group,
     off: usize,
     tot: usize,
     collective: bool,
     file: &'a Path,
 }
 
-impl Rows<'_> {
+impl<'a> Rows<'a> {
+    /// Creates group `name` for `n` rows of this rank among all ranks' rows.
+    fn open(
+        file: &File,
+        name: &str,
+        n: usize,
+        driver: &Driver,
+        collective: bool,
+        tmp: &'a Path,
+    ) -> Result<Self, IoError> {
+        let group = file.create_group(name).map_err(|x| err(tmp, x))?;
+        let (off, tot) = layout(driver, n);
+        Ok(Self {
+            group,
+            off,
+            tot,
+            collective,
+            file: tmp,
+        })
+    }
+
     /// Creates `name` with `tot` rows of `width` values and writes this rank's rows at `off`.
     fn put<T: H5Type>(
         &self,
