@@ -427,3 +427,48 @@ save_stages = false
         "the fixture must be a dense packing"
     );
 }
+
+#[test]
+fn kinetic_energy_per_particle_threshold_is_tested_when_given() {
+    // The dense fixture relaxing between fixed walls: a generous absolute threshold lets the
+    // stage end, an impossible one keeps it running to max_steps (reported not converged).
+    let dir = tempfile::tempdir().unwrap();
+    let text = |ke: &str| {
+        format!(
+            r#"
+version = 1
+method = "md"
+[particles]
+file = "{}"
+[material]
+kn = 1000.0
+restitution = 0.2
+mu = 0.4
+[[stage]]
+kind = "relaxation"
+max_unbalanced = 1.0
+max_ke_ratio = 1.0
+max_ke_per_particle = {ke}
+max_steps = 400
+[output]
+save_stages = false
+"#,
+            dense_fixture().display()
+        )
+    };
+    let easy = write_input(dir.path(), "easy.in", &text("1.0"));
+    let hard = write_input(dir.path(), "hard.in", &text("1e-40"));
+    let r = app::run_serial(&easy, &dir.path().join("e")).unwrap();
+    assert!(
+        r.reports[0].converged && r.reports[0].steps < 400,
+        "{:?}",
+        r.reports
+    );
+    let r = app::run_serial(&hard, &dir.path().join("h")).unwrap();
+    assert!(
+        !r.reports[0].converged && r.reports[0].steps == 400,
+        "{:?}",
+        r.reports
+    );
+    assert!(!r.final_state.meta.converged);
+}

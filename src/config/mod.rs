@@ -128,6 +128,8 @@ pub struct Stage {
     pub max_unbalanced: f64,
     /// Largest kinetic/elastic energy ratio.
     pub max_ke_ratio: f64,
+    /// Largest translational kinetic energy per particle, J (None: not tested).
+    pub max_ke_per_particle: Option<f64>,
     /// Cap on steps.
     pub max_steps: u64,
     /// Steps between checks.
@@ -769,8 +771,8 @@ fn stage(
     let not_for = |k: &str, set: bool, kind: &str| -> Result<(), InputError> {
         if set {
             let allowed = match kind {
-                "compaction" => "`kind`, `name`, `pressure`, `pressure_tolerance`, `max_unbalanced`, `max_ke_ratio`, `max_steps`, `check_every`",
-                "relaxation" => "`kind`, `name`, `walls`, `max_unbalanced`, `max_ke_ratio`, `max_steps`, `check_every`",
+                "compaction" => "`kind`, `name`, `pressure`, `pressure_tolerance`, `max_unbalanced`, `max_ke_ratio`, `max_ke_per_particle`, `max_steps`, `check_every`",
+                "relaxation" => "`kind`, `name`, `walls`, `max_unbalanced`, `max_ke_ratio`, `max_ke_per_particle`, `max_steps`, `check_every`",
                 _ => "`kind`, `name`, `steps`, `walls`, `check_every`",
             };
             Err(c.err(
@@ -844,6 +846,11 @@ fn stage(
             not_for("pressure_tolerance", s.pressure_tolerance.is_some(), "run")?;
             not_for("max_unbalanced", s.max_unbalanced.is_some(), "run")?;
             not_for("max_ke_ratio", s.max_ke_ratio.is_some(), "run")?;
+            not_for(
+                "max_ke_per_particle",
+                s.max_ke_per_particle.is_some(),
+                "run",
+            )?;
             not_for("max_steps", s.max_steps.is_some(), "run")?;
             let steps = c.required(
                 &key("steps"),
@@ -868,6 +875,10 @@ fn stage(
     c.positive(&key("max_unbalanced"), max_unbalanced)?;
     let max_ke_ratio = s.max_ke_ratio.unwrap_or(1e-3);
     c.positive(&key("max_ke_ratio"), max_ke_ratio)?;
+    let max_ke_per_particle = match s.max_ke_per_particle {
+        Some(v) => Some(c.positive(&key("max_ke_per_particle"), v)?),
+        None => None,
+    };
     let max_steps = s.max_steps.unwrap_or(1_000_000);
     if max_steps == 0 {
         return Err(c.err(&key("max_steps"), "must be >= 1"));
@@ -884,6 +895,7 @@ fn stage(
         kind,
         max_unbalanced,
         max_ke_ratio,
+        max_ke_per_particle,
         max_steps,
         check_every,
     })

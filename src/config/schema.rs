@@ -205,6 +205,9 @@ pub struct StageIn {
     pub max_unbalanced: Option<f64>,
     /// Largest ratio of translational kinetic to elastic energy at equilibrium (default 1e-3).
     pub max_ke_ratio: Option<f64>,
+    /// Largest translational kinetic energy per particle at equilibrium, J (default: none,
+    /// only the ratio to the elastic energy is tested).
+    pub max_ke_per_particle: Option<f64>,
     /// Cap on the steps of an equilibrium stage (default 1,000,000); "not converged" when hit.
     pub max_steps: Option<u64>,
     /// Number of steps of a `run` stage.

@@ -370,7 +370,11 @@ fn save<N: NormalLaw, T: TangentialLaw>(
 }
 
 fn criteria_hold<N: NormalLaw, T: TangentialLaw>(stage: &Stage, s: &Stats, md: &Md<N, T>) -> bool {
-    let base = s.unbalanced <= stage.max_unbalanced && s.ke_ratio() <= stage.max_ke_ratio;
+    let base = s.unbalanced <= stage.max_unbalanced
+        && s.ke_ratio() <= stage.max_ke_ratio
+        && stage
+            .max_ke_per_particle
+            .is_none_or(|m| s.ke_trans <= m * s.n as f64);
     match &stage.kind {
         StageKind::Compaction {
             pressure,
@@ -381,6 +385,14 @@ fn criteria_hold<N: NormalLaw, T: TangentialLaw>(stage: &Stage, s: &Stats, md: &
 }
 
 fn describe(stage: &Stage) -> String {
+    let ke = stage
+        .max_ke_per_particle
+        .map(|m| format!(", ke/particle <= {m:.1e} J"))
+        .unwrap_or_default();
+    format!("{}{ke}", describe_kind(stage))
+}
+
+fn describe_kind(stage: &Stage) -> String {
     match &stage.kind {
         StageKind::Compaction { pressure, tolerance } => format!(
             "isotropic compaction at {pressure} Pa until every wall is within {tolerance} of it, unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
