@@ -14,7 +14,7 @@ use std::time::Instant;
 use granmpi::app;
 use granmpi::config::{Damping, Material};
 use granmpi::domain::{Serial, SimBox};
-use granmpi::laws::linear_dashpot::{damping_ratio, LinearDashpot};
+use granmpi::laws::linear_dashpot::LinearDashpot;
 use granmpi::laws::{NormalLaw, Off};
 use granmpi::md::Md;
 use granmpi::particles::{Particles, V3};
@@ -83,7 +83,6 @@ fn collision(e: f64, frac: f64) -> (f64, f64, f64) {
     }
     let secs = t.elapsed().as_secs_f64();
     let v_out = (md.p.v[1] - md.p.v[0]).norm();
-    let _ = damping_ratio(e);
     ((v_out / v_in - e).abs() / e, err, secs)
 }
 

@@ -315,7 +315,7 @@ impl combos::WithLaws for Job<'_> {
                 Err((code, msg)) => return fail(code, &msg),
             };
         let n = comm_sum(comm, md.p.len() as u64);
-        if opts.command == config_check() {
+        if opts.command == Command::Check {
             if root {
                 print_resolved(scene, &resolved, &md, n);
             }
@@ -486,10 +486,6 @@ pub fn prepare<T: TangentialLaw>(
     Ok((md, relax_steps))
 }
 
-fn config_check() -> Command {
-    Command::Check
-}
-
 fn comm_sum(comm: &dyn Comm, x: u64) -> u64 {
     let mut v = [x];
     comm.sum_u64(&mut v);
@@ -634,14 +630,6 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw>(
         md.pairs.a.len(),
         md.wl.p.len()
     );
-}
-
-/// Checks a scene and its packing without MPI (for tests): the same checks as `granmpi check`.
-pub fn check_scene(path: &Path) -> Result<(Scene, Resolved), InputError> {
-    let scene = config::load(path)?;
-    let (p, _) = build_packing(&scene)?;
-    let r = resolve(&scene, &p)?;
-    Ok((scene, r))
 }
 
 /// The outcome of a run in this process.

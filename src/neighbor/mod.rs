@@ -415,7 +415,7 @@ pub fn build_gather<H>(p: &Particles, pairs: &PairList<H>, walls: &WallList<H>, 
 
 /// Carries histories from an old list to a new one by id pairs.
 pub fn carry_history<H: Copy + Default + PartialEq>(
-    old: &mut Vec<((u64, u64), H)>,
+    old: &mut [((u64, u64), H)],
     p: &Particles,
     pairs: &mut PairList<H>,
 ) {
