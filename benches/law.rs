@@ -11,12 +11,27 @@ use granmpi::particles::V3;
 use std::time::Instant;
 
 fn main() {
-    let m = Material { kn: 1000.0, kt: 285.7, damping: Damping::Rate(1e4), gamma_t: Some(5e3), mu: 0.4, normal_clamp: false };
+    let m = Material {
+        kn: 1000.0,
+        kt: 285.7,
+        damping: Damping::Rate(1e4),
+        gamma_t: Some(5e3),
+        mu: 0.4,
+        normal_clamp: false,
+    };
     let nl = LinearDashpot::new(&m);
-    let tl = CoulombSpring { kt: 285.7, damping: DampingCoef::Rate(5e3), mu: 0.4 };
+    let tl = CoulombSpring {
+        kt: 285.7,
+        damping: DampingCoef::Rate(5e3),
+        mu: 0.4,
+    };
     let n = 4096;
-    let ns: Vec<V3> = (0..n).map(|i| V3::new(1.0, (i as f64 * 0.001).sin(), 0.3).normalize()).collect();
-    let vr: Vec<V3> = (0..n).map(|i| V3::new(1e-4, -2e-4 * (i as f64).cos(), 3e-5)).collect();
+    let ns: Vec<V3> = (0..n)
+        .map(|i| V3::new(1.0, (i as f64 * 0.001).sin(), 0.3).normalize())
+        .collect();
+    let vr: Vec<V3> = (0..n)
+        .map(|i| V3::new(1e-4, -2e-4 * (i as f64).cos(), 3e-5))
+        .collect();
     let reps = 5000;
     let mut hist = vec![V3::new(1e-7, 2e-7, 0.0); n];
     let mut acc = V3::zeros();
@@ -28,5 +43,9 @@ fn main() {
         }
     }
     let dt = t.elapsed().as_secs_f64();
-    println!("kernel::contact: {:.2} ns per contact (checksum {:e})", dt / (reps * n) as f64 * 1e9, acc.x);
+    println!(
+        "kernel::contact: {:.2} ns per contact (checksum {:e})",
+        dt / (reps * n) as f64 * 1e9,
+        acc.x
+    );
 }

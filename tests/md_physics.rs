@@ -472,3 +472,115 @@ save_stages = false
     );
     assert!(!r.final_state.meta.converged);
 }
+
+#[test]
+fn gravity_free_fall_is_exact_and_a_sphere_rests_on_a_wall_at_the_static_overlap() {
+    let g = V3::new(0.0, 0.0, -9.81);
+    let sbox = SimBox {
+        lo: V3::zeros(),
+        hi: V3::new(0.01, 0.01, 0.03),
+        periodic: [true, true, false],
+    };
+    let mk = |z0: f64| {
+        let mut p = Particles::default();
+        p.push(1, R, 2600.0, V3::new(0.005, 0.005, z0));
+        let walls = Walls::new(&sbox, 0.01, 1.0, 0.0);
+        let m = p.mass[0];
+        let mut md = Md::new(
+            p,
+            sbox,
+            walls,
+            LinearDashpot::new(&material(0.2, true)),
+            Off,
+            Some(g),
+            1e-5,
+            1e-4,
+        );
+        md.setup(&Serial).unwrap();
+        (md, m)
+    };
+    // Free fall from 25 mm for 0.05 s: velocity Verlet is exact for a constant force.
+    let (mut md, _) = mk(0.025);
+    for _ in 0..5000 {
+        md.step(&Serial).unwrap();
+    }
+    let t = md.time;
+    let z = 0.025 + 0.5 * g.z * t * t;
+    assert!(
+        (md.p.x[0].z - z).abs() < 1e-12,
+        "z {} against {z}",
+        md.p.x[0].z
+    );
+    assert!((md.p.v[0].z - g.z * t).abs() < 1e-12);
+    // Resting on the z-lo wall: overlap m g / kn once the bounce has died out.
+    let (mut md, m) = mk(R);
+    for _ in 0..200_000 {
+        md.step(&Serial).unwrap();
+    }
+    let overlap = R - md.p.x[0].z;
+    let expected = m * 9.81 / KN;
+    assert!(
+        ((overlap - expected) / expected).abs() < 1e-3,
+        "overlap {overlap}, m g / kn = {expected}"
+    );
+    assert!(md.p.v[0].norm() < 1e-6);
+    assert!(
+        (md.walls.force[4] - m * 9.81).abs() < 1e-3 * m * 9.81,
+        "the z-lo wall carries the weight"
+    );
+}
+
+#[test]
+fn compaction_with_periodic_lateral_axes_holds_the_pressure_on_the_walls() {
+    // Walls on z only, x and y periodic: an oedometric compaction.
+    let dir = tempfile::tempdir().unwrap();
+    let text = SMALL
+        .replace("count = 600", "count = 400\naspect = [1.0, 1.0, 1.5]")
+        .replace(
+            "[walls]",
+            "[box]\nboundary = [\"periodic\", \"periodic\", \"walls\"]\n[walls]",
+        )
+        .replace("inertial_number = 5e-2", "inertial_number = 2e-2")
+        .replace(
+            "max_steps = 6000",
+            "max_ke_ratio = 1e-2\nmax_steps = 300000",
+        );
+    let input = write_input(dir.path(), "oedo.in", &text);
+    let run = app::run_serial(&input, &dir.path().join("out")).unwrap();
+    assert!(run.reports[0].converged, "{:?}", run.reports);
+    let st = &run.final_state;
+    assert_eq!(st.meta.periodic, [true, true, false]);
+    // no contact with a wall of a periodic axis
+    assert!(st
+        .contacts
+        .j
+        .iter()
+        .all(|&j| j < u64::MAX - 6 || u64::MAX - j >= 4));
+    let l = V3::from(st.meta.box_hi) - V3::from(st.meta.box_lo);
+    let area = l.x * l.y;
+    for w in [4usize, 5] {
+        let f: f64 = (0..st.contacts.i.len())
+            .filter(|&c| st.contacts.j[c] == u64::MAX - w as u64)
+            .map(|c| st.contacts.fnormal[c])
+            .sum();
+        assert!((f / area - 100.0).abs() <= 1.0, "wall {w}: {} Pa", f / area);
+    }
+    // σ_zz from the particle stresses matches the walls; the lateral stresses are lower
+    let nu = st.meta.solid_fraction;
+    let vbox = l.x * l.y * l.z;
+    let mut s = [0.0; 9];
+    for i in 0..st.particles.id.len() {
+        let v = std::f64::consts::PI * (2.0 * st.particles.radius[i]).powi(3) / (6.0 * nu);
+        for (q, e) in s.iter_mut().enumerate() {
+            *e += v * st.particles.stress[i][q] / vbox;
+        }
+    }
+    assert!((s[8] - 100.0).abs() < 1.0, "σzz {}", s[8]);
+    assert!(
+        s[0] < s[8] && s[4] < s[8] && s[0] > 0.0,
+        "σxx {} σyy {} σzz {}",
+        s[0],
+        s[4],
+        s[8]
+    );
+}

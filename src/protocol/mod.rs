@@ -395,7 +395,7 @@ fn describe(stage: &Stage) -> String {
 fn describe_kind(stage: &Stage) -> String {
     match &stage.kind {
         StageKind::Compaction { pressure, tolerance } => format!(
-            "isotropic compaction at {pressure} Pa until every wall is within {tolerance} of it, unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
+            "compaction at {pressure} Pa by the servo walls (every non-periodic axis) until every wall is within {tolerance} of it, unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
             stage.max_unbalanced, stage.max_ke_ratio, stage.max_steps
         ),
         StageKind::Relaxation { walls } => format!(
