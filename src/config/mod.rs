@@ -703,7 +703,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         Some(f) => {
             let f = c.positive("md.dt_fraction", f)?;
             if f > DT_STABILITY_FRACTION {
-                return Err(c.err("md.dt_fraction", format!("{f} is above the stability limit: allowed (0, {DT_STABILITY_FRACTION}] (dt <= tc/25, physics.md §1)")));
+                return Err(c.err("md.dt_fraction", format!("{f} is above the stability limit: allowed (0, {DT_STABILITY_FRACTION}] (dt <= tc/25, see docs/models.md)")));
             }
             f
         }
@@ -811,7 +811,7 @@ fn stage(
                 "for a compaction stage: the confining pressure in Pa, a number > 0",
             )?;
             if !(p.is_finite() && p > 0.0) {
-                return Err(c.err(&key("pressure"), format!("must be a finite pressure > 0 Pa, got {p} (for \"0 Pa\" use a small pressure, see samples.md)")));
+                return Err(c.err(&key("pressure"), format!("must be a finite pressure > 0 Pa, got {p} (for \"0 Pa\" use a small pressure such as 10 Pa, see docs/models.md)")));
             }
             if periodic.iter().all(|&x| x) {
                 return Err(c.err(&key("kind"), "compaction needs walls on at least one axis (a stress-controlled periodic cell is not available); allowed: \"walls\" on at least one axis of box.boundary, or a \"relaxation\" or \"run\" stage"));
