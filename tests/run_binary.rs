@@ -204,6 +204,20 @@ log_every = 100
     p
 }
 
+/// Runs a scene that must fail at run time: exit 3, the last good state kept, no final
+/// state. Returns stderr and the output directory.
+fn fails_keeping_the_last_good_state(dir: &Path, input: &Path) -> (String, PathBuf) {
+    let out = dir.join("out");
+    let o = run_with_timeout(
+        Command::new(bin()).arg("--out").arg(&out).arg(input),
+        Duration::from_secs(120),
+    );
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(out.join("last_good.h5").exists());
+    assert!(!out.join("final.h5").exists());
+    (stderr(&o), out)
+}
+
 const WALLED: &str =
     "boundary = [\"walls\", \"walls\", \"walls\"]\nlo = [0.0, 0.0, 0.0]\nhi = [0.01, 0.01, 0.01]";
 
@@ -213,13 +227,7 @@ fn a_particle_escaping_through_a_wall_ends_the_run_with_its_id_step_and_position
     // particle 2 flies at 50 m/s into the x-hi wall: soft contacts cannot stop it
     let csv = "id,radius,density,x,y,z,vx,vy,vz,wx,wy,wz\n1,0.001,2600,0.005,0.005,0.005,0,0,0,0,0,0\n2,0.001,2600,0.008,0.005,0.005,50,0,0,0,0,0\n";
     let input = scene(dir.path(), csv, "", WALLED, 5000);
-    let out = dir.path().join("out");
-    let o = run_with_timeout(
-        Command::new(bin()).arg("--out").arg(&out).arg(&input),
-        Duration::from_secs(120),
-    );
-    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
-    let e = stderr(&o);
+    let (e, out) = fails_keeping_the_last_good_state(dir.path(), &input);
     assert!(
         e.contains("particle 2 escaped through wall 1 (x hi) at step"),
         "{e}"
@@ -232,7 +240,6 @@ fn a_particle_escaping_through_a_wall_ends_the_run_with_its_id_step_and_position
         good.particles.position.iter().all(|x| x[0] <= 0.01),
         "the kept state is a good one"
     );
-    assert!(!out.join("final.h5").exists());
 }
 
 #[test]
@@ -242,17 +249,9 @@ fn a_non_finite_force_ends_the_run_with_the_particle_and_step() {
     let csv =
         "id,radius,density,x,y,z\n1,0.001,2600,0.005,0.005,0.005\n2,0.001,2600,0.005,0.005,0.005\n";
     let input = scene(dir.path(), csv, "max_overlap = 10.0", "boundary = [\"periodic\", \"periodic\", \"periodic\"]\nlo = [0.0, 0.0, 0.0]\nhi = [0.01, 0.01, 0.01]", 100);
-    let out = dir.path().join("out");
-    let o = run_with_timeout(
-        Command::new(bin()).arg("--out").arg(&out).arg(&input),
-        Duration::from_secs(120),
-    );
-    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
-    let e = stderr(&o);
+    let (e, _) = fails_keeping_the_last_good_state(dir.path(), &input);
     assert!(e.contains("non-finite force or velocity at step"), "{e}");
     assert!(e.contains("particle 1") || e.contains("particle 2"), "{e}");
-    assert!(out.join("last_good.h5").exists());
-    assert!(!out.join("final.h5").exists());
 }
 
 #[test]
