@@ -281,3 +281,25 @@ fn deep_overlaps_are_relaxed_when_asked_and_the_run_goes_on() {
         .iter()
         .all(|v| v.iter().all(|c| c.is_finite())));
 }
+
+#[test]
+fn the_same_input_twice_gives_byte_identical_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = "id,radius,density,x,y,z,vx,vy,vz,wx,wy,wz\n1,0.001,2600,0.004,0.005,0.005,0.01,0.002,0,0,0,3\n2,0.001,2600,0.0062,0.0052,0.005,-0.01,0,0,1,0,0\n";
+    let input = scene(dir.path(), csv, "", WALLED, 3000);
+    let mut files = Vec::new();
+    for k in 0..2 {
+        let out = dir.path().join(format!("out{k}"));
+        let o = run_with_timeout(
+            Command::new(bin()).arg("--out").arg(&out).arg(&input),
+            Duration::from_secs(120),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        files.push(std::fs::read(out.join("final.h5")).unwrap());
+    }
+    assert!(files[0].len() > 1000);
+    assert!(
+        files[0] == files[1],
+        "final.h5 differs between two runs of the same input"
+    );
+}
