@@ -562,40 +562,37 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let po = &self.pairs.out;
         let ch = chunk(p.len());
         let (wf, wn) = (&self.wl.force, &self.wl.ntf);
-        p.f.par_iter_mut()
-            .zip(p.t.par_iter_mut())
-            .zip(p.v.par_iter_mut())
-            .zip(p.w.par_iter_mut())
-            .zip(p.mass.par_iter())
-            .zip(p.inv_inertia.par_iter())
-            .zip(p.radius.par_iter())
+        let (mass, iinv, rad) = (&p.mass, &p.inv_inertia, &p.radius);
+        p.f.par_chunks_mut(ch)
+            .zip(p.t.par_chunks_mut(ch))
+            .zip(p.v.par_chunks_mut(ch))
+            .zip(p.w.par_chunks_mut(ch))
             .enumerate()
-            .with_min_len(ch)
-            .for_each(|(i, ((((((f, t), v), w), m), ii), r))| {
-                // the pair pass left the sum over the pairs where i is `a` in f and t
-                let mut fs = *f;
-                let mut ts = *t;
-                for &e in &entries[start[i] as usize..start[i + 1] as usize] {
-                    let k = (e >> 2) as usize;
-                    match e & 3 {
-                        AS_B => {
+            .for_each(|(c, (((f, t), v), w))| {
+                for q in 0..f.len() {
+                    let i = c * ch + q;
+                    // the pair pass left the sum over the pairs where i is `a` in f and t
+                    let mut fs = f[q];
+                    let mut ts = t[q];
+                    for &e in &entries[start[i] as usize..start[i + 1] as usize] {
+                        let k = (e >> 2) as usize;
+                        if e & 3 == AS_B {
                             fs -= po[k].f;
                             ts += po[k].ntf;
-                        }
-                        _ => {
+                        } else {
                             fs += wf[k];
                             ts += wn[k];
                         }
                     }
-                }
-                if let Some(g) = g {
-                    fs += g * *m;
-                }
-                *f = fs;
-                *t = ts * *r;
-                if kick {
-                    *v += fs * (h / *m);
-                    *w += *t * (h * ii);
+                    if let Some(g) = g {
+                        fs += g * mass[i];
+                    }
+                    f[q] = fs;
+                    t[q] = ts * rad[i];
+                    if kick {
+                        v[q] += fs * (h / mass[i]);
+                        w[q] += t[q] * (h * iinv[i]);
+                    }
                 }
             });
         self.timers.gather += t.elapsed();
