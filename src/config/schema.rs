@@ -69,7 +69,7 @@ pub struct ParticlesIn {
     /// `id,radius,density,x,y,z[,vx,vy,vz,wx,wy,wz]` (`.csv`). Relative to the input file.
     pub file: Option<String>,
     /// What to do with overlaps deeper than `max_overlap` in a read packing:
-    /// `"refuse"` (default) or `"relax"` (a capped-displacement relaxation before stage 1).
+    /// `"refuse"` (default) or `"relax"` (quenched steps before stage 1, see docs/models.md).
     #[serde(default = "default_overlap")]
     pub overlap: String,
     /// Largest accepted initial overlap, as a fraction of the smaller radius of the pair.
