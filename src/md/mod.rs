@@ -260,7 +260,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             wall_disp: 0.0,
             old_pairs: Vec::new(),
             old_walls: Vec::new(),
-            wall_acc: vec![ExactSum::new(); 12],
+            wall_acc: vec![ExactSum::new(); 6],
         }
     }
 
@@ -613,7 +613,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 counts[w] += 1;
             }
         }
-        comm.sum_exact(&mut self.wall_acc[..6]);
+        comm.sum_exact(&mut self.wall_acc);
         comm.sum_u64(&mut counts);
         for w in 0..6 {
             self.walls.force[w] = self.wall_acc[w].value();
