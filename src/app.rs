@@ -445,10 +445,10 @@ pub fn prepare<T: TangentialLaw>(
     md.wall_tangential = tangential.with_mu(scene.wall_friction);
     if let Err(e) = md.setup(comm) {
         // only the cell grid can fail before the first step: a periodic box too small
-        let key = if scene.box_hi.is_some() {
-            "box.hi"
-        } else {
-            "particles.file"
+        let key = match (&scene.packing, scene.box_hi) {
+            (_, Some(_)) => "box.hi",
+            (PackingSource::File { .. }, None) => "particles.file",
+            (PackingSource::Generate { .. }, None) => "particles.count",
         };
         return Err((
             exit::BAD_INPUT,
