@@ -283,7 +283,7 @@ fn deep_overlaps_are_relaxed_when_asked_and_the_run_goes_on() {
 }
 
 #[test]
-fn the_same_input_twice_gives_byte_identical_files() {
+fn the_same_input_twice_gives_byte_identical_files_and_periodic_states_are_written() {
     let dir = tempfile::tempdir().unwrap();
     let csv = "id,radius,density,x,y,z,vx,vy,vz,wx,wy,wz\n1,0.001,2600,0.004,0.005,0.005,0.01,0.002,0,0,0,3\n2,0.001,2600,0.0062,0.0052,0.005,-0.01,0,0,1,0,0\n";
     let input = scene(dir.path(), csv, "", WALLED, 3000);
@@ -298,6 +298,23 @@ fn the_same_input_twice_gives_byte_identical_files() {
         files.push(std::fs::read(out.join("final.h5")).unwrap());
     }
     assert!(files[0].len() > 1000);
+    // periodic state files, complete and readable
+    let out = dir.path().join("periodic");
+    let text = std::fs::read_to_string(&input)
+        .unwrap()
+        .replace("log_every = 100", "log_every = 100\nsave_every = 1000");
+    let every = dir.path().join("every.in");
+    std::fs::write(&every, text).unwrap();
+    let o = run_with_timeout(
+        Command::new(bin()).arg("--out").arg(&out).arg(&every),
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for step in [1000u64, 2000, 3000] {
+        let st = h5::read_state(&out.join(format!("state-{step:010}.h5"))).unwrap();
+        assert_eq!(st.meta.step, step);
+        assert_eq!(st.particles.id.len(), 2);
+    }
     assert!(
         files[0] == files[1],
         "final.h5 differs between two runs of the same input"
