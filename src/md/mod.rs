@@ -420,15 +420,21 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let perm = self.grid.sort_order(&self.p, &self.sbox);
         self.p.permute(&perm);
         neighbor::build_pairs(&self.grid, &self.p, &self.sbox, self.skin, &mut self.pairs);
-        neighbor::carry_history(&mut self.old_pairs, &self.p, &mut self.pairs);
+        let (id, pairs) = (&self.p.id, &mut self.pairs);
+        let (a, b) = (&pairs.a, &pairs.b);
+        neighbor::carry_history(
+            &mut self.old_pairs,
+            |k| (id[a[k] as usize], id[b[k] as usize]),
+            &mut pairs.hist,
+        );
         neighbor::build_walls(&self.p, &self.sbox, self.skin, &mut self.wl);
-        self.old_walls.sort_unstable_by_key(|e| e.0);
-        for k in 0..self.wl.p.len() {
-            let key = (self.p.id[self.wl.p[k] as usize], self.wl.wall[k] as u64);
-            if let Ok(i) = self.old_walls.binary_search_by_key(&key, |e| e.0) {
-                self.wl.hist[k] = self.old_walls[i].1;
-            }
-        }
+        let wl = &mut self.wl;
+        let (pw, ww) = (&wl.p, &wl.wall);
+        neighbor::carry_history(
+            &mut self.old_walls,
+            |k| (id[pw[k] as usize], ww[k] as u64),
+            &mut wl.hist,
+        );
         neighbor::build_gather(&self.p, &self.pairs, &self.wl, &mut self.gather);
         self.refresh_kin();
         self.x_build.clear();
@@ -520,14 +526,8 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                     let k = c * ch + q;
                     let i = pid[k] as usize;
                     let w = wid[k] as usize;
-                    let ax = w / 2;
-                    let (x, r) = (xr[i].x, xr[i].r);
-                    let h = if w % 2 == 0 {
-                        x[ax] - sbox.lo[ax]
-                    } else {
-                        sbox.hi[ax] - x[ax]
-                    };
-                    let ov = r - h;
+                    let r = xr[i].r;
+                    let ov = r - Walls::distance(sbox, w, &xr[i].x);
                     if ov <= 0.0 {
                         force[q] = V3::zeros();
                         ntf[q] = V3::zeros();
@@ -535,10 +535,9 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                         hist[q] = T::History::default();
                         continue;
                     }
-                    let mut n = V3::zeros();
-                    n[ax] = if w % 2 == 0 { -1.0 } else { 1.0 };
+                    let n = Walls::normal(w);
                     let mut vw = V3::zeros();
-                    vw[ax] = vel[w];
+                    vw[w / 2] = vel[w];
                     let vrel = vw - vm[i].v - (vm[i].w * r).cross(&n);
                     let out =
                         kernel::contact(&normal, &tang, &mut hist[q], n, ov, vrel, vm[i].m, dt);
@@ -636,14 +635,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
     /// Gap of wall contact k.
     pub fn wall_gap(&self, k: usize) -> f64 {
         let i = self.wl.p[k] as usize;
-        let w = self.wl.wall[k] as usize;
-        let ax = w / 2;
-        let h = if w % 2 == 0 {
-            self.p.x[i][ax] - self.sbox.lo[ax]
-        } else {
-            self.sbox.hi[ax] - self.p.x[i][ax]
-        };
-        h - self.p.radius[i]
+        Walls::distance(&self.sbox, self.wl.wall[k] as usize, &self.p.x[i]) - self.p.radius[i]
     }
 
     /// Global statistics (collective).
@@ -691,9 +683,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             let f = self.wl.force[k];
             acc[3].add(f.norm());
             // σ += −f ⊗ r_c, r_c = (R + δn/2) n from the centre to the contact point
-            let w = self.wl.wall[k] as usize;
-            let mut l = V3::zeros();
-            l[w / 2] = (if w % 2 == 0 { -1.0 } else { 1.0 })
+            let l = Walls::normal(self.wl.wall[k] as usize)
                 * (self.p.radius[self.wl.p[k] as usize] + 0.5 * gap);
             for (q, (i, j)) in (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).enumerate() {
                 acc[5 + q].add(-f[i] * l[j]);

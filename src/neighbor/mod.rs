@@ -413,17 +413,17 @@ pub fn build_gather<H>(p: &Particles, pairs: &PairList<H>, walls: &WallList<H>, 
     }
 }
 
-/// Carries histories from an old list to a new one by id pairs.
-pub fn carry_history<H: Copy + Default + PartialEq>(
+/// Carries the live histories `old` (keyed by ids) to a new list whose entry k has the key
+/// `key(k)`; entries not found keep their default history.
+pub fn carry_history<H: Copy>(
     old: &mut [((u64, u64), H)],
-    p: &Particles,
-    pairs: &mut PairList<H>,
+    key: impl Fn(usize) -> (u64, u64),
+    hist: &mut [H],
 ) {
     old.sort_unstable_by_key(|e| e.0);
-    for k in 0..pairs.a.len() {
-        let key = (p.id[pairs.a[k] as usize], p.id[pairs.b[k] as usize]);
-        if let Ok(pos) = old.binary_search_by_key(&key, |e| e.0) {
-            pairs.hist[k] = old[pos].1;
+    for (k, h) in hist.iter_mut().enumerate() {
+        if let Ok(pos) = old.binary_search_by_key(&key(k), |e| e.0) {
+            *h = old[pos].1;
         }
     }
 }

@@ -117,8 +117,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         }
         let i = md.wl.p[k] as usize;
         let w = md.wl.wall[k] as usize;
-        let mut n = crate::particles::V3::zeros();
-        n[w / 2] = if w % 2 == 0 { -1.0 } else { 1.0 };
+        let n = crate::walls::Walls::normal(w);
         let f = md.wl.force[k];
         let fnm = md.wl.fnormal[k];
         let ft = f + n * fnm;

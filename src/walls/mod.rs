@@ -14,6 +14,7 @@
 //! `F` is an exact global sum, so the walls move by the same bits on any number of ranks.
 
 use crate::domain::SimBox;
+use crate::particles::V3;
 
 /// The six walls (those on periodic axes are inactive).
 #[derive(Debug, Clone)]
@@ -52,6 +53,24 @@ impl Walls {
             max_speed,
             active,
             rate_scale,
+        }
+    }
+
+    /// Unit normal of wall w pointing out of the box (from a touching particle to the wall).
+    pub fn normal(w: usize) -> V3 {
+        let mut n = V3::zeros();
+        n[w / 2] = if w % 2 == 0 { -1.0 } else { 1.0 };
+        n
+    }
+
+    /// Distance from a point inside the box to wall w.
+    #[inline]
+    pub fn distance(sbox: &SimBox, w: usize, x: &V3) -> f64 {
+        let ax = w / 2;
+        if w % 2 == 0 {
+            x[ax] - sbox.lo[ax]
+        } else {
+            sbox.hi[ax] - x[ax]
         }
     }
 
