@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{self, InputError, PackingSource, Scene, StageKind, DT_STABILITY_FRACTION};
 use crate::domain::{mpi_comm::MpiComm, Comm, SimBox};
+use mpi::traits::Communicator;
 use crate::io::h5;
 use crate::laws::{combos, linear_dashpot::LinearDashpot, NormalLaw, TangentialLaw};
 use crate::md::Md;
@@ -69,46 +70,47 @@ pub fn run(opts: Options) -> i32 {
         return 1;
     };
     let world = universe.world();
-    let comm = MpiComm { world };
-    let root = comm.rank() == 0;
-    let fail = |code: i32, msg: &str| {
-        if root {
+    if let Some((print, msg)) = launcher_mismatch(world.size() as usize) {
+        if print {
             eprintln!("granmpi: error: {msg}");
         }
-        code
-    };
-    if comm.size() > 1 {
-        return fail(
-            exit::BAD_INPUT,
-            &format!(
-                "this version runs on one MPI rank (started on {}); multi-rank domain decomposition is not available yet: run `mpirun -np 1 granmpi ...`",
-                comm.size()
-            ),
-        );
+        return exit::BAD_INPUT;
     }
+    let comm = MpiComm::new(world);
+    if comm.size() > 1 {
+        abort_all_on_panic(comm.rank());
+    }
+    let report = |e: (i32, Option<String>)| {
+        if let Some(m) = e.1 {
+            eprintln!("granmpi: error: {m}");
+        }
+        e.0
+    };
     if opts.threads == 0 {
-        return fail(exit::BAD_INPUT, "--threads must be >= 1");
+        return report((
+            exit::BAD_INPUT,
+            (comm.rank() == 0).then(|| "--threads must be >= 1".to_string()),
+        ));
     }
     // The whole run executes inside the pool, on one of its threads: a parallel loop then
     // starts without a hand-off from an outside thread, and a 1-thread pool runs inline.
-    let pool = match rayon::ThreadPoolBuilder::new()
+    let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads)
         .build()
-    {
-        Ok(p) => p,
-        Err(e) => return fail(1, &format!("cannot start {} threads: {e}", opts.threads)),
-    };
-    let scene = match config::load(&opts.input) {
-        Ok(s) => s,
-        Err(e) => return fail(exit::BAD_INPUT, &e.to_string()),
-    };
-    let (particles, sbox) = match build_packing(&scene) {
+        .map_err(|e| (1, format!("cannot start {} threads: {e}", opts.threads)));
+    // Every rank reads the input and the packing; an error on any rank stops all of them,
+    // reported by the lowest rank that saw one.
+    let loaded = pool.and_then(|pool| {
+        let scene = config::load(&opts.input).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
+        let (particles, sbox) =
+            build_packing(&scene).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
+        let resolved =
+            resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
+        Ok((pool, scene, particles, sbox, resolved))
+    });
+    let (pool, scene, particles, sbox, resolved) = match agree(&comm, loaded) {
         Ok(x) => x,
-        Err(e) => return fail(exit::BAD_INPUT, &e.to_string()),
-    };
-    let resolved = match resolve(&scene, &particles) {
-        Ok(r) => r,
-        Err(e) => return fail(exit::BAD_INPUT, &e.to_string()),
+        Err(e) => return report(e),
     };
     let job = Job {
         scene: &scene,
@@ -119,6 +121,73 @@ pub fn run(opts: Options) -> i32 {
         resolved,
     };
     pool.install(|| combos::dispatch(&scene, job))
+}
+
+/// Makes a per-rank outcome collective: when any rank failed, every rank returns the exit
+/// code of the lowest failing rank, and only that rank carries the message.
+pub fn agree<T>(
+    comm: &dyn Comm,
+    r: Result<T, (i32, String)>,
+) -> Result<T, (i32, Option<String>)> {
+    let code = r.as_ref().err().map_or(0, |e| e.0);
+    let all = comm.all_gather(&[r.is_err() as u64, code as u64]);
+    match all.iter().position(|v| v[0] == 1) {
+        None => r.map_err(|e| (e.0, Some(e.1))),
+        Some(first) => Err((
+            all[first][1] as i32,
+            if first == comm.rank() {
+                r.err().map(|e| e.1)
+            } else {
+                None
+            },
+        )),
+    }
+}
+
+/// A launcher that does not belong to the MPI library granmpi was built with starts every
+/// process as a rank 0 of 1 (Debian switches `mpirun` to Open MPI when both are installed):
+/// detected from the launcher's environment. Returns whether this process should print
+/// (the launcher's rank 0) and the message.
+pub fn launcher_mismatch(size: usize) -> Option<(bool, String)> {
+    if size != 1 {
+        return None;
+    }
+    let launchers = [
+        ("OMPI_COMM_WORLD_SIZE", "OMPI_COMM_WORLD_RANK", "Open MPI's mpirun"),
+        ("PMI_SIZE", "PMI_RANK", "a PMI launcher (MPICH, Intel MPI)"),
+        ("SLURM_STEP_NUM_TASKS", "SLURM_PROCID", "srun"),
+    ];
+    let var = |k: &str| std::env::var(k).ok().and_then(|v| v.trim().parse::<u64>().ok());
+    for (size_var, rank_var, who) in launchers {
+        if let Some(n) = var(size_var).filter(|&n| n > 1) {
+            let rank = var(rank_var).unwrap_or(0);
+            let lib = mpi::environment::library_version()
+                .map(|v| v.lines().next().unwrap_or("").trim().to_string())
+                .unwrap_or_else(|_| "unknown".into());
+            return Some((
+                rank == 0,
+                format!(
+                    "started by {who} as one of {n} processes ({size_var}={n}), but the MPI library granmpi was built with ({lib}) sees every process alone, as rank 0 of 1: the launcher does not belong to that library, and the {n} copies would each run the whole scene and write the same files. Start it with the launcher of that library: `mpirun.mpich -np {n} granmpi ...` for MPICH (Debian's `mpirun` may point to Open MPI), or on a cluster the `mpirun`/`srun --mpi=pmi2` of the MPI module granmpi was built with"
+                ),
+            ));
+        }
+    }
+    None
+}
+
+/// A panic on one rank must not leave the others waiting in a collective: print it, then
+/// abort the whole job.
+fn abort_all_on_panic(rank: usize) {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        eprintln!("granmpi: internal error on rank {rank}; aborting every rank");
+        default(info);
+        // SAFETY: MPI is initialised (this hook is installed after MPI_Init); MPI_Abort
+        // ends every process of the job and does not return.
+        unsafe {
+            mpi::ffi::MPI_Abort(mpi::ffi::RSMPI_COMM_WORLD, 101);
+        }
+    }));
 }
 
 /// Builds the particles and the box of a scene.
@@ -303,21 +372,30 @@ impl combos::WithLaws for Job<'_> {
             resolved,
         } = self;
         let root = comm.rank() == 0;
+        // a failure every rank knows of: the root reports it
         let fail = |code: i32, msg: &str| {
             if root {
                 eprintln!("granmpi: error: {msg}");
             }
             code
         };
-        let (mut md, relax_steps) =
-            match prepare(scene, &resolved, particles, sbox, normal, tangential, comm) {
-                Ok(x) => x,
-                Err((code, msg)) => return fail(code, &msg),
-            };
-        let n = comm_sum(comm, md.p.len() as u64);
+        let report = |e: (i32, Option<String>)| {
+            if let Some(m) = e.1 {
+                eprintln!("granmpi: error: {m}");
+            }
+            e.0
+        };
+        let (mut md, relax_steps) = match prepare(
+            scene, &resolved, particles, sbox, normal, tangential, comm,
+        ) {
+            Ok(x) => x,
+            Err(e) => return report(e),
+        };
+        let n = comm_sum(comm, md.n_own() as u64);
         if opts.command == Command::Check {
+            let info = global_info(&md, comm);
             if root {
-                print_resolved(scene, &resolved, &md, n);
+                print_resolved(scene, &resolved, &md, n, &info);
             }
             return exit::OK;
         }
@@ -331,18 +409,22 @@ impl combos::WithLaws for Job<'_> {
                     .unwrap_or_else(|| "run".into()),
             )
         });
-        if root {
-            if let Err(e) = std::fs::create_dir_all(&out_dir) {
-                return fail(
+        let made = if root {
+            std::fs::create_dir_all(&out_dir).map_err(|e| {
+                (
                     exit::IO,
-                    &format!(
+                    format!(
                         "{}: cannot create the output directory: {e}",
                         out_dir.display()
                     ),
-                );
-            }
+                )
+            })
+        } else {
+            Ok(())
+        };
+        if let Err(e) = agree(comm, made) {
+            return report(e);
         }
-        comm.barrier();
         let log_file = if root {
             std::fs::File::create(out_dir.join("log.txt")).ok()
         } else {
@@ -369,6 +451,15 @@ impl combos::WithLaws for Job<'_> {
             resolved.tc / resolved.dt,
             resolved.skin
         ));
+        if comm.size() > 1 {
+            log.line(&format!(
+                "# {} domains by recursive coordinate bisection, re-balanced when the imbalance exceeds {} (work: {}); imbalance now {:.3}",
+                comm.size(),
+                md.balance.threshold,
+                if md.balance.by_pairs { "1 + pair candidates per particle" } else { "particles" },
+                md.imbalance
+            ));
+        }
         if let Some(k) = relax_steps {
             log.line(&format!(
                 "# relaxed the deep overlaps of the read packing in {k} quench steps"
@@ -398,16 +489,28 @@ impl combos::WithLaws for Job<'_> {
                         }
                     ));
                 }
-                log.line("# time per stage of the step:");
-                for (name, s) in md.timers.rows() {
+                let rows = md.timers.rows();
+                let mut secs: Vec<f64> = rows.iter().map(|r| r.1).collect();
+                comm.max_f64s(&mut secs);
+                log.line(&format!(
+                    "# time per stage of the step (largest over the {} rank(s)):",
+                    comm.size()
+                ));
+                for ((name, _), s) in rows.iter().zip(&secs) {
                     log.line(&format!(
                         "#   {name:<12} {s:>10.3} s {:>6.1} %",
                         100.0 * s / total.max(1e-12)
                     ));
                 }
+                let mut counts = [md.migrated, md.halo.ghosts as u64];
+                comm.sum_u64(&mut counts);
                 log.line(&format!(
-                    "# total {total:.3} s, {} neighbour rebuilds; final state {}",
+                    "# total {total:.3} s, {} neighbour rebuilds, {} load balances, {} migrations, {} ghosts now, imbalance {:.3}; final state {}",
                     md.rebuilds,
+                    md.balances,
+                    counts[0],
+                    counts[1],
+                    md.imbalance,
                     out_dir.join("final.h5").display()
                 ));
                 if reports.iter().any(|r| !r.converged) {
@@ -416,7 +519,11 @@ impl combos::WithLaws for Job<'_> {
                 exit::OK
             }
             Err(crate::protocol::RunError::Io(m)) => fail(exit::IO, &m),
-            Err(e) => fail(exit::RUN_FAILED, &e.to_string()),
+            // the rank that saw the failure reports it
+            Err(crate::protocol::RunError::Step(crate::md::StepError::Remote, _)) => {
+                exit::RUN_FAILED
+            }
+            Err(e) => report((exit::RUN_FAILED, Some(e.to_string()))),
         }
     }
 }
@@ -433,7 +540,7 @@ pub fn prepare<T: TangentialLaw>(
     normal: LinearDashpot,
     tangential: T,
     comm: &dyn Comm,
-) -> Result<(Md<LinearDashpot, T>, Option<u64>), (i32, String)> {
+) -> Result<(Md<LinearDashpot, T>, Option<u64>), (i32, Option<String>)> {
     let mass: f64 = particles.mass.iter().sum();
     let rho = mass / particles.solid_volume();
     let rate_scale = scene.inertial_number / (rho.sqrt() * r.mean_d);
@@ -443,6 +550,10 @@ pub fn prepare<T: TangentialLaw>(
         particles, sbox, walls, normal, tangential, gravity, r.dt, r.skin,
     );
     md.wall_tangential = tangential.with_mu(scene.wall_friction);
+    md.balance = crate::md::Balance {
+        threshold: scene.balance_threshold,
+        by_pairs: scene.balance_by_pairs,
+    };
     if let Err(e) = md.setup(comm) {
         // only the cell grid can fail before the first step: a periodic box too small
         let key = match (&scene.packing, scene.box_hi) {
@@ -452,7 +563,7 @@ pub fn prepare<T: TangentialLaw>(
         };
         return Err((
             exit::BAD_INPUT,
-            InputError::new(&scene.path, key, e.to_string()).to_string(),
+            (comm.rank() == 0).then(|| InputError::new(&scene.path, key, e.to_string()).to_string()),
         ));
     }
     // Deep overlaps in a read packing: refuse, or relax before the first stage.
@@ -461,19 +572,19 @@ pub fn prepare<T: TangentialLaw>(
         relax, max_overlap, ..
     } = &scene.packing
     {
-        if let Some((a, b, frac)) = deepest_overlap(&md) {
+        if let Some((a, b, frac)) = deepest_overlap(&md, comm) {
             if frac > *max_overlap {
                 if !*relax {
                     return Err((
                             exit::BAD_INPUT,
-                            InputError::new(
+                            (comm.rank() == 0).then(|| InputError::new(
                                 &scene.path,
                                 "particles.file",
                                 format!(
                                     "particles {a} and {b} overlap by {frac:.3} of the smaller radius, above particles.max_overlap = {max_overlap}; allowed: fix the packing, raise max_overlap, or set particles.overlap = \"relax\""
                                 ),
                             )
-                            .to_string(),
+                            .to_string()),
                         ));
                 }
                 match relax_overlaps(&mut md, comm, *max_overlap) {
@@ -492,16 +603,24 @@ fn comm_sum(comm: &dyn Comm, x: u64) -> u64 {
     v[0]
 }
 
-/// The deepest overlap of the current contact lists: (id, id or wall id, overlap / smaller radius).
-pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw>(md: &Md<N, T>) -> Option<(u64, u64, f64)> {
+/// The deepest overlap of the current contact lists over all ranks: (id, id or wall id,
+/// overlap / smaller radius); ties go to the lowest ids. Collective.
+pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw>(
+    md: &Md<N, T>,
+    comm: &dyn Comm,
+) -> Option<(u64, u64, f64)> {
     let mut best: Option<(u64, u64, f64)> = None;
+    let better = |x: (u64, u64, f64), b: Option<(u64, u64, f64)>| {
+        b.is_none_or(|b| x.2 > b.2 || (x.2 == b.2 && (x.0, x.1) < (b.0, b.1)))
+    };
     for k in 0..md.pairs.a.len() {
         let (_, _, gap) = md.pair_geometry(k);
         if gap < 0.0 {
             let (a, b) = (md.pairs.a[k] as usize, md.pairs.b[k] as usize);
             let f = -gap / md.p.radius[a].min(md.p.radius[b]);
-            if best.is_none_or(|x| f > x.2) {
-                best = Some((md.p.id[a], md.p.id[b], f));
+            let x = (md.p.id[a], md.p.id[b], f);
+            if better(x, best) {
+                best = Some(x);
             }
         }
     }
@@ -510,50 +629,92 @@ pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw>(md: &Md<N, T>) -> Option<
         if gap < 0.0 {
             let i = md.wl.p[k] as usize;
             let f = -gap / md.p.radius[i];
-            if best.is_none_or(|x| f > x.2) {
-                best = Some((
-                    md.p.id[i],
-                    crate::domain::wall_id(md.wl.wall[k] as usize),
-                    f,
-                ));
+            let x = (md.p.id[i], crate::domain::wall_id(md.wl.wall[k] as usize), f);
+            if better(x, best) {
+                best = Some(x);
             }
         }
     }
-    best
+    let mine = best.map_or([0, 0, 0, 0], |b| [1, b.0, b.1, b.2.to_bits()]);
+    comm.all_gather(&mine)
+        .into_iter()
+        .filter(|v| v[0] == 1)
+        .map(|v| (v[1], v[2], f64::from_bits(v[3])))
+        .fold(None, |acc, x| if better(x, acc) { Some(x) } else { acc })
 }
 
-/// Relaxes deep overlaps by quenched steps (velocities zeroed before each step, walls fixed):
+/// Relaxes deep overlaps by quenched steps (collective; the error message only on the rank
+/// that reports it) (velocities zeroed before each step, walls fixed):
 /// a gradient descent on the elastic energy with step (ω dt)²/2 < 1, stable for any overlap.
 pub fn relax_overlaps<N: NormalLaw, T: TangentialLaw>(
     md: &mut Md<N, T>,
     comm: &dyn Comm,
     max_overlap: f64,
-) -> Result<u64, String> {
+) -> Result<u64, Option<String>> {
     let target = md.walls.target.take();
     let cap = 2_000_000u64;
     let mut k = 0;
-    while deepest_overlap(md).is_some_and(|x| x.2 > max_overlap) {
+    while deepest_overlap(md, comm).is_some_and(|x| x.2 > max_overlap) {
         if k >= cap {
-            return Err(format!(
-                "the overlaps could not be relaxed below {max_overlap} in {cap} steps"
-            ));
+            return Err((comm.rank() == 0).then(|| {
+                format!("the overlaps could not be relaxed below {max_overlap} in {cap} steps")
+            }));
         }
-        for i in 0..md.p.len() {
+        for i in 0..md.n_own() {
             md.p.v[i] = V3::zeros();
             md.p.w[i] = V3::zeros();
         }
-        md.step(comm).map_err(|e| e.to_string())?;
+        md.step(comm).map_err(|e| step_message(e, comm))?;
         k += 1;
     }
-    for i in 0..md.p.len() {
+    for i in 0..md.n_own() {
         md.p.v[i] = V3::zeros();
         md.p.w[i] = V3::zeros();
     }
     md.step = 0;
     md.time = 0.0;
     md.walls.target = target;
-    md.setup(comm).map_err(|e| e.to_string())?;
+    md.setup(comm).map_err(|e| step_message(e, comm))?;
     Ok(k)
+}
+
+/// The message of a failed step on the rank that saw the failure (None elsewhere).
+fn step_message(e: crate::md::StepError, _comm: &dyn Comm) -> Option<String> {
+    (e != crate::md::StepError::Remote).then(|| e.to_string())
+}
+
+/// Global figures for `granmpi check`.
+struct GlobalInfo {
+    rmin: f64,
+    rmax: f64,
+    solid_volume: f64,
+    pairs: u64,
+    walls: u64,
+}
+
+fn global_info<N: NormalLaw, T: TangentialLaw>(md: &Md<N, T>, comm: &dyn Comm) -> GlobalInfo {
+    let n = md.n_own();
+    let mut acc = vec![crate::exact::ExactSum::new()];
+    let mut ext = [f64::NEG_INFINITY; 2];
+    for &r in &md.p.radius[..n] {
+        acc[0].add(4.0 / 3.0 * std::f64::consts::PI * r * r * r);
+        ext[0] = ext[0].max(-r);
+        ext[1] = ext[1].max(r);
+    }
+    comm.sum_exact(&mut acc);
+    comm.max_f64s(&mut ext);
+    let mut counts = [
+        md.pairs.a.iter().filter(|&&a| (a as usize) < n).count() as u64,
+        md.wl.p.len() as u64,
+    ];
+    comm.sum_u64(&mut counts);
+    GlobalInfo {
+        rmin: -ext[0],
+        rmax: ext[1],
+        solid_volume: acc[0].value(),
+        pairs: counts[0],
+        walls: counts[1],
+    }
 }
 
 fn print_resolved<N: NormalLaw, T: TangentialLaw>(
@@ -561,8 +722,9 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw>(
     r: &Resolved,
     md: &Md<N, T>,
     n: u64,
+    info: &GlobalInfo,
 ) {
-    let (rmin, rmax) = md.p.radius_range();
+    let (rmin, rmax) = (info.rmin, info.rmax);
     let l = md.sbox.len();
     println!("input            {}", scene.path.display());
     println!("method           md");
@@ -582,7 +744,7 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw>(
     );
     println!(
         "solid fraction   {:.5}",
-        md.p.solid_volume() / md.sbox.volume()
+        info.solid_volume / md.sbox.volume()
     );
     println!(
         "laws             linear spring-dashpot normal{}",
@@ -627,8 +789,7 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw>(
     }
     println!(
         "contacts now     {} pair candidates, {} wall candidates",
-        md.pairs.a.len(),
-        md.wl.p.len()
+        info.pairs, info.walls
     );
 }
 
@@ -684,7 +845,7 @@ impl combos::WithLaws for SerialJob<'_> {
             tangential,
             &comm,
         )
-        .map_err(|e| e.1)?;
+        .map_err(|e| e.1.unwrap_or_default())?;
         let write = |path: &Path, st: &h5::State| {
             h5::write_state(path, st, h5::Driver::Serial).map_err(|e| e.to_string())
         };

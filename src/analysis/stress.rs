@@ -25,30 +25,51 @@ pub fn particle_stress(
     let index: HashMap<u64, usize> = ids.iter().enumerate().map(|(k, &id)| (id, k)).collect();
     let mut s = vec![[0.0f64; 9]; ids.len()];
     for c in 0..contacts.i.len() {
-        let n = contacts.normal[c];
-        let fnm = contacts.fnormal[c];
-        let ft = contacts.ft[c];
-        let half_gap = 0.5 * contacts.gap[c];
-        // force on i: −fn n + ft; on j the opposite
-        let fi = [ft[0] - fnm * n[0], ft[1] - fnm * n[1], ft[2] - fnm * n[2]];
-        for (pid, sign) in [(contacts.i[c], 1.0), (contacts.j[c], -1.0)] {
+        for (pid, side) in [(contacts.i[c], Side::I), (contacts.j[c], Side::J)] {
             let Some(&k) = index.get(&pid) else { continue };
-            let arm = sign * (radius[k] + half_gap);
-            // (sign fi) ⊗ (arm n): both signs multiply to fi ⊗ n (R + δn/2)
-            for a in 0..3 {
-                for b in 0..3 {
-                    s[k][3 * a + b] -= sign * fi[a] * arm * n[b];
-                }
-            }
+            add_contact(&mut s[k], radius[k], contacts, c, side);
         }
     }
     for (k, row) in s.iter_mut().enumerate() {
-        let v = std::f64::consts::PI * (2.0 * radius[k]).powi(3) / (6.0 * nu);
-        for e in row.iter_mut() {
-            *e /= v;
-        }
+        scale_by_volume(row, radius[k], nu);
     }
     s
+}
+
+/// Which particle of a contact row a stress sum is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// Particle `i` (the force on it is the row's force).
+    I,
+    /// Particle `j` (the opposite force).
+    J,
+}
+
+/// Adds `−f ⊗ r_c` of contact row `c` to the (unscaled) stress sum `s` of its particle on
+/// `side`, of radius `radius`.
+pub fn add_contact(s: &mut [f64; 9], radius: f64, contacts: &ContactRows, c: usize, side: Side) {
+    let n = contacts.normal[c];
+    let fnm = contacts.fnormal[c];
+    let ft = contacts.ft[c];
+    let half_gap = 0.5 * contacts.gap[c];
+    // force on i: −fn n + ft; on j the opposite
+    let fi = [ft[0] - fnm * n[0], ft[1] - fnm * n[1], ft[2] - fnm * n[2]];
+    let sign = if side == Side::I { 1.0 } else { -1.0 };
+    let arm = sign * (radius + half_gap);
+    // (sign fi) ⊗ (arm n): both signs multiply to fi ⊗ n (R + δn/2)
+    for a in 0..3 {
+        for b in 0..3 {
+            s[3 * a + b] -= sign * fi[a] * arm * n[b];
+        }
+    }
+}
+
+/// Divides a stress sum by the particle's volume share `V_i = π d³ / (6 ν)`.
+pub fn scale_by_volume(s: &mut [f64; 9], radius: f64, nu: f64) {
+    let v = std::f64::consts::PI * (2.0 * radius).powi(3) / (6.0 * nu);
+    for e in s.iter_mut() {
+        *e /= v;
+    }
 }
 
 /// Pressure tr(σ)/3 of a stress.

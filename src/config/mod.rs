@@ -179,6 +179,10 @@ pub struct Scene {
     pub stages: Vec<Stage>,
     /// Output settings.
     pub output: schema::OutputIn,
+    /// Load-balance threshold (busiest rank's work over the mean).
+    pub balance_threshold: f64,
+    /// Balance by pair candidates (true) or particle counts.
+    pub balance_by_pairs: bool,
 }
 
 /// Largest accepted time step as a fraction of the contact time (physics.md §1).
@@ -724,6 +728,25 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         stages.push(stage(&c, i, s, &periodic, &mut have_pressure)?);
     }
 
+    // Load balance.
+    let balance_threshold = inp.balance.threshold.unwrap_or(1.1);
+    if !(balance_threshold.is_finite() && balance_threshold > 1.0) {
+        return Err(c.err(
+            "balance.threshold",
+            format!("{balance_threshold} is not allowed: the imbalance (busiest rank's work over the mean) is at least 1; allowed: a number > 1, e.g. 1.1"),
+        ));
+    }
+    let balance_by_pairs = match inp.balance.weight.as_deref().unwrap_or("pairs") {
+        "pairs" => true,
+        "particles" => false,
+        other => {
+            return Err(c.err(
+                "balance.weight",
+                format!("\"{other}\" is not a balance weight; allowed: \"pairs\", \"particles\""),
+            ))
+        }
+    };
+
     // Output.
     if inp.output.log_every == 0 {
         return Err(c.err("output.log_every", "must be >= 1"));
@@ -753,6 +776,8 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         skin,
         stages,
         output: inp.output.clone(),
+        balance_threshold,
+        balance_by_pairs,
     })
 }
 

@@ -38,6 +38,21 @@ pub struct Input {
     /// Output: log and saved states.
     #[serde(default)]
     pub output: OutputIn,
+    /// Load balance of the rank domains.
+    #[serde(default)]
+    pub balance: BalanceIn,
+}
+
+/// `[balance]`
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct BalanceIn {
+    /// Re-balance at a neighbour rebuild when the busiest rank's work over the mean exceeds
+    /// this (default 1.1; must be > 1).
+    pub threshold: Option<f64>,
+    /// What the work of a particle is: `"pairs"` (1 plus its pair candidates, default) or
+    /// `"particles"` (1 each).
+    pub weight: Option<String>,
 }
 
 /// `[particles]`

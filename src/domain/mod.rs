@@ -1,10 +1,16 @@
-//! The simulation box and the communication interface.
+//! The simulation box, the domain decomposition and the communication interface.
 //!
-//! Physics code talks to other ranks only through [`Comm`]: global reductions now, halo
-//! exchange and migration with the domain-decomposition issue. [`Serial`] runs everything in
-//! one process (unit tests); `mpi_comm::MpiComm` is the real thing. Nothing outside this
-//! module and `io` imports `mpi`.
+//! Physics code talks to other ranks only through [`Comm`]: exact global reductions, an
+//! all-to-all of words (migration, ghost creation, load balance) and a point-to-point
+//! exchange of numbers (the halo refresh of every step). [`Serial`] runs everything in one
+//! process (unit tests); `mpi_comm::MpiComm` is the real thing. Nothing outside this module,
+//! `io` and `app` imports `mpi`.
+//!
+//! - [`decomp`]: recursive coordinate bisection of the box into one domain per rank;
+//! - [`halo`]: migration of owned particles, ghost creation and the per-step ghost refresh.
 
+pub mod decomp;
+pub mod halo;
 pub mod mpi_comm;
 
 use crate::exact::ExactSum;
@@ -77,6 +83,28 @@ pub trait Comm {
     fn sum_u64(&self, x: &mut [u64]);
     /// Waits for every rank.
     fn barrier(&self);
+    /// Element-wise global maxima, in place.
+    fn max_f64s(&self, x: &mut [f64]);
+    /// All-to-all of words: `send[r]` goes to rank r; returns what each rank sent here.
+    fn all_to_all(&self, send: &[Vec<u64>]) -> Vec<Vec<u64>>;
+    /// Point-to-point exchange with known sizes: each `(rank, data)` of `sends` goes to that
+    /// rank, each `(rank, buffer)` of `recvs` is filled from it. Every rank calls it at the
+    /// same point; a rank exchanges only with the ranks it lists.
+    fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]);
+    /// What every rank gives (all-gather, through [`Comm::all_to_all`]).
+    fn all_gather(&self, x: &[u64]) -> Vec<Vec<u64>> {
+        let send = vec![x.to_vec(); self.size()];
+        self.all_to_all(&send)
+    }
+    /// The lowest rank where `flag` holds, if any (collective).
+    fn first_rank_with(&self, flag: bool) -> Option<usize> {
+        let v = self.max_f64(if flag {
+            -(self.rank() as f64)
+        } else {
+            f64::NEG_INFINITY
+        });
+        (v > f64::NEG_INFINITY).then(|| (-v) as usize)
+    }
 }
 
 /// One process, no messages.
@@ -96,4 +124,15 @@ impl Comm for Serial {
     }
     fn sum_u64(&self, _: &mut [u64]) {}
     fn barrier(&self) {}
+    fn max_f64s(&self, _: &mut [f64]) {}
+    fn all_to_all(&self, send: &[Vec<u64>]) -> Vec<Vec<u64>> {
+        assert_eq!(send.len(), 1, "Serial: one rank");
+        send.to_vec()
+    }
+    fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]) {
+        assert!(
+            sends.is_empty() && recvs.is_empty(),
+            "Serial: no other rank to exchange with"
+        );
+    }
 }

@@ -15,6 +15,8 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
+use crate::domain::decomp::{self, Decomp};
+use crate::domain::halo::{self, Halo};
 use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
 use crate::laws::{NormalLaw, TangentialLaw};
@@ -69,8 +71,16 @@ pub struct Timers {
     pub walls: Duration,
     /// Gather and second half kick.
     pub gather: Duration,
-    /// Statistics and reductions.
+    /// Statistics (local part).
     pub stats: Duration,
+    /// Global reductions (displacement, wall forces, statistics).
+    pub reduce: Duration,
+    /// Ghost refresh of every step (halo exchange).
+    pub halo: Duration,
+    /// Migration and ghost creation at rebuilds.
+    pub migrate: Duration,
+    /// Load balance (imbalance measure and bisection).
+    pub balance: Duration,
     /// Output files.
     pub output: Duration,
 }
@@ -85,8 +95,30 @@ impl Timers {
             ("walls", self.walls.as_secs_f64()),
             ("gather+kick", self.gather.as_secs_f64()),
             ("stats", self.stats.as_secs_f64()),
+            ("reductions", self.reduce.as_secs_f64()),
+            ("halo", self.halo.as_secs_f64()),
+            ("migration", self.migrate.as_secs_f64()),
+            ("balance", self.balance.as_secs_f64()),
             ("output", self.output.as_secs_f64()),
         ]
+    }
+}
+
+/// How the domains are balanced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Balance {
+    /// Re-balance at a rebuild when the work of the busiest rank over the mean exceeds it.
+    pub threshold: f64,
+    /// Work of a particle: 1 plus its pair candidates (`true`), or 1 (`false`).
+    pub by_pairs: bool,
+}
+
+impl Default for Balance {
+    fn default() -> Self {
+        Self {
+            threshold: 1.1,
+            by_pairs: true,
+        }
     }
 }
 
@@ -115,6 +147,8 @@ pub enum StepError {
     },
     /// The neighbour grid could not be built.
     Grid(String),
+    /// Another rank stopped the run (it reports why).
+    Remote,
 }
 
 impl std::fmt::Display for StepError {
@@ -132,6 +166,7 @@ impl std::fmt::Display for StepError {
                 position.as_slice()
             ),
             StepError::Grid(m) => write!(f, "{m}"),
+            StepError::Remote => write!(f, "another rank stopped the run (its message says why)"),
         }
     }
 }
@@ -213,6 +248,23 @@ pub struct Md<N: NormalLaw, T: TangentialLaw> {
     pub timers: Timers,
     /// Number of rebuilds.
     pub rebuilds: u64,
+    /// Load-balance settings.
+    pub balance: Balance,
+    /// The domains of the ranks.
+    pub decomp: Decomp,
+    /// Ghost lists (and the number of owned particles).
+    pub halo: Halo,
+    /// Work imbalance measured at the last rebuild (busiest rank over the mean).
+    pub imbalance: f64,
+    /// Number of load balances done.
+    pub balances: u64,
+    /// Particles that changed rank.
+    pub migrated: u64,
+    balanced_at: f64,
+    distributed: bool,
+    rmax: f64,
+    frame_g: Vec<[i32; 3]>,
+    frame_y: Vec<V3>,
     grid: CellGrid,
     xr: Vec<Xr>,
     vm: Vec<Vm>,
@@ -253,6 +305,17 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             gather: Gather::default(),
             timers: Timers::default(),
             rebuilds: 0,
+            balance: Balance::default(),
+            decomp: Decomp::single(sbox.periodic),
+            halo: Halo::default(),
+            imbalance: 1.0,
+            balances: 0,
+            migrated: 0,
+            balanced_at: f64::INFINITY,
+            distributed: false,
+            rmax: 0.0,
+            frame_g: Vec::new(),
+            frame_y: Vec::new(),
             grid: CellGrid::default(),
             xr: Vec::new(),
             vm: Vec::new(),
@@ -264,9 +327,27 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         }
     }
 
+    /// Number of particles this rank owns (they come first; ghosts follow).
+    pub fn n_own(&self) -> usize {
+        self.halo.n_own
+    }
+
     /// Builds the lists and computes the forces of the current state (LAMMPS `setup`).
+    /// The first call distributes the particles: every rank may hold the whole packing, it
+    /// keeps every `size`-th one and the first balance sends them to their domains.
     pub fn setup(&mut self, comm: &dyn Comm) -> Result<(), StepError> {
-        self.rebuild()?;
+        if !self.distributed {
+            let (me, size) = (comm.rank(), comm.size());
+            self.rmax = comm.max_f64(self.p.radius_range().1);
+            let keep: Vec<usize> = (0..self.p.len()).filter(|i| i % size == me).collect();
+            self.p.permute(&keep);
+            self.halo.n_own = self.p.len();
+            self.pairs = PairList::default();
+            self.wl = WallList::default();
+            self.distributed = true;
+            self.balanced_at = f64::NAN;
+        }
+        self.rebuild(comm)?;
         self.pair_forces();
         self.wall_forces();
         self.gather_and_kick(false);
@@ -284,11 +365,24 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         }
         let wd = self.walls.advance(&mut self.sbox, self.dt);
         self.wall_disp += wd;
-        let dmax = comm.max_f64(d2).sqrt();
+        let t = Instant::now();
+        let dmax2 = comm.max_f64(d2);
+        self.timers.reduce += t.elapsed();
+        if !dmax2.is_finite() {
+            let first = comm.first_rank_with(!d2.is_finite());
+            return Err(if first == Some(comm.rank()) {
+                self.non_finite_error()
+            } else {
+                StepError::Remote
+            });
+        }
+        let dmax = dmax2.sqrt();
         self.step += 1;
         self.time += self.dt;
         if 2.0 * dmax > self.skin || dmax + self.wall_disp > self.skin {
-            self.rebuild()?;
+            self.rebuild(comm)?;
+        } else {
+            self.refresh_ghosts(comm);
         }
         self.pair_forces();
         self.wall_forces();
@@ -297,8 +391,21 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         Ok(())
     }
 
+    /// Brings the ghosts' positions and velocities up to date (every step without a rebuild).
+    fn refresh_ghosts(&mut self, comm: &dyn Comm) {
+        let t = Instant::now();
+        self.halo.refresh(&mut self.p, comm);
+        let p = &self.p;
+        for g in self.halo.n_own..p.len() {
+            self.xr[g].x = p.x[g];
+            self.vm[g].v = p.v[g];
+            self.vm[g].w = p.w[g];
+        }
+        self.timers.halo += t.elapsed();
+    }
+
     fn non_finite_error(&self) -> StepError {
-        let i = (0..self.p.len())
+        let i = (0..self.n_own())
             .find(|&i| {
                 !(self.p.x[i].iter().all(|c| c.is_finite())
                     && self.p.v[i].iter().all(|c| c.is_finite())
@@ -327,12 +434,14 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             &p.mass,
             &self.x_build,
         );
-        let ch = chunk(p.len());
-        p.x.par_chunks_mut(ch)
-            .zip(p.v.par_chunks_mut(ch))
-            .zip(p.w.par_chunks_mut(ch))
-            .zip(self.xr.par_chunks_mut(ch))
-            .zip(self.vm.par_chunks_mut(ch))
+        let n = self.halo.n_own;
+        let ch = chunk(n);
+        p.x[..n]
+            .par_chunks_mut(ch)
+            .zip(p.v[..n].par_chunks_mut(ch))
+            .zip(p.w[..n].par_chunks_mut(ch))
+            .zip(self.xr[..n].par_chunks_mut(ch))
+            .zip(self.vm[..n].par_chunks_mut(ch))
             .enumerate()
             .map(|(c, ((((x, v), w), xr), vm))| {
                 let base = c * ch;
@@ -380,17 +489,38 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         }));
     }
 
-    /// Rebuilds the cell grid, sorts particles by cell, rebuilds the pair and wall lists and
-    /// carries the contact histories over by id.
-    pub fn rebuild(&mut self) -> Result<(), StepError> {
+    /// The neighbour rebuild: checks that no particle escaped, measures the imbalance and
+    /// re-balances the domains when it passes the threshold, migrates the particles that
+    /// left this rank's domain (with their contact histories), sorts the owned particles by
+    /// cell, creates the ghosts, rebuilds the pair and wall lists and carries the contact
+    /// histories over by id. Collective.
+    pub fn rebuild(&mut self, comm: &dyn Comm) -> Result<(), StepError> {
         let t = Instant::now();
-        self.check_escape()?;
+        let (me, size) = (comm.rank(), comm.size());
+        let local = self.check_escape().err();
+        if let Some(r) = comm.first_rank_with(local.is_some()) {
+            return Err(match local {
+                Some(e) if r == me => e,
+                _ => StepError::Remote,
+            });
+        }
+        let cutoff = 2.0 * self.rmax + self.skin;
+        neighbor::check_periodic_box(&self.sbox, cutoff).map_err(|e| StepError::Grid(e.0))?;
+        let n_own = self.halo.n_own;
         // Save the live histories by id.
         self.old_pairs.clear();
+        let mut work = vec![1u64; n_own];
         for k in 0..self.pairs.a.len() {
+            let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
+            if self.balance.by_pairs {
+                for i in [a, b] {
+                    if i < n_own {
+                        work[i] += 1;
+                    }
+                }
+            }
             let h = self.pairs.hist[k];
             if h != T::History::default() {
-                let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
                 self.old_pairs.push(((self.p.id[a], self.p.id[b]), h));
             }
         }
@@ -404,22 +534,111 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 ));
             }
         }
-        let rmax = self.p.radius_range().1;
-        let (mn, mx) = self.p.x.iter().fold(
-            (V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY)),
-            |(a, b), x| (a.inf(x), b.sup(x)),
+        // Drop the ghosts.
+        let keep: Vec<usize> = (0..n_own).collect();
+        self.p.permute(&keep);
+        self.timers.neighbor += t.elapsed();
+        // Load balance.
+        let t = Instant::now();
+        let tr = Instant::now();
+        self.imbalance = decomp::imbalance(work.iter().sum(), comm);
+        self.timers.reduce += tr.elapsed();
+        let first = self.balanced_at.is_nan();
+        if size > 1
+            && (first
+                || (self.imbalance > self.balance.threshold
+                    && self.imbalance > 1.02 * self.balanced_at))
+        {
+            let s: Vec<[f64; 3]> = self
+                .p
+                .x
+                .iter()
+                .map(|x| halo::reduced(&self.sbox, x))
+                .collect();
+            self.decomp = Decomp::bisect(
+                &s,
+                &work,
+                size,
+                self.sbox.periodic,
+                &self.sbox.len(),
+                comm,
+            );
+            // the imbalance of the new domains, before the particles move
+            let mut per = vec![0u64; size];
+            for (i, si) in s.iter().enumerate() {
+                per[self.decomp.owner(si)] += work[i];
+            }
+            comm.sum_u64(&mut per);
+            let tot: u64 = per.iter().sum();
+            let mx = per.iter().copied().max().unwrap_or(0);
+            self.balanced_at = if tot == 0 {
+                1.0
+            } else {
+                mx as f64 * size as f64 / tot as f64
+            };
+            self.imbalance = self.balanced_at;
+            self.balances += 1;
+        } else if first {
+            self.balanced_at = 1.0;
+        }
+        self.timers.balance += t.elapsed();
+        // Migration, then ghosts.
+        let t = Instant::now();
+        let dest: Vec<usize> = self
+            .p
+            .x
+            .iter()
+            .map(|x| self.decomp.owner(&halo::reduced(&self.sbox, x)))
+            .collect();
+        self.migrated += halo::migrate(
+            &mut self.p,
+            &dest,
+            &mut self.old_pairs,
+            &mut self.old_walls,
+            T::history_vector,
+            T::history_from,
+            comm,
+        ) as u64;
+        let span = [0, 1, 2].map(|k| self.decomp.domains[me].spans(k, &self.sbox.periodic));
+        // owned particles in cell order (memory locality; results do not depend on it)
+        let n_own = self.p.len();
+        self.frame_y.clear();
+        self.frame_y.extend(
+            self.p
+                .x
+                .iter()
+                .map(|x| neighbor::frame(&self.sbox, x, &[0; 3]).0),
         );
-        let (mn, mx) = if self.p.is_empty() {
-            (self.sbox.lo, self.sbox.hi)
-        } else {
-            (mn, mx)
-        };
         self.grid
-            .setup(&self.sbox, 2.0 * rmax + self.skin, &mn, &mx)
+            .setup(&self.sbox, span, cutoff, &self.frame_y)
             .map_err(|e| StepError::Grid(e.0))?;
-        let perm = self.grid.sort_order(&self.p, &self.sbox);
+        self.grid.bin(&self.frame_y);
+        let perm: Vec<usize> = self.grid.items.iter().map(|&i| i as usize).collect();
         self.p.permute(&perm);
-        neighbor::build_pairs(&self.grid, &self.p, &self.sbox, self.skin, &mut self.pairs);
+        self.halo
+            .build(&mut self.p, &self.decomp, &self.sbox, cutoff, comm);
+        self.timers.migrate += t.elapsed();
+        let t = Instant::now();
+        self.frame_y.clear();
+        self.frame_g.clear();
+        for i in 0..self.p.len() {
+            let (y, g) = neighbor::frame(&self.sbox, &self.p.x[i], &self.halo.offset[i]);
+            self.frame_y.push(y);
+            self.frame_g.push(g);
+        }
+        self.grid
+            .setup(&self.sbox, span, cutoff, &self.frame_y)
+            .map_err(|e| StepError::Grid(e.0))?;
+        self.grid.bin(&self.frame_y);
+        neighbor::build_pairs(
+            &self.grid,
+            &self.p,
+            &self.frame_g,
+            &self.sbox,
+            self.skin,
+            n_own,
+            &mut self.pairs,
+        );
         let (id, pairs) = (&self.p.id, &mut self.pairs);
         let (a, b) = (&pairs.a, &pairs.b);
         neighbor::carry_history(
@@ -427,7 +646,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             |k| (id[a[k] as usize], id[b[k] as usize]),
             &mut pairs.hist,
         );
-        neighbor::build_walls(&self.p, &self.sbox, self.skin, &mut self.wl);
+        neighbor::build_walls(&self.p, n_own, &self.sbox, self.skin, &mut self.wl);
         let wl = &mut self.wl;
         let (pw, ww) = (&wl.p, &wl.wall);
         neighbor::carry_history(
@@ -435,10 +654,10 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             |k| (id[pw[k] as usize], ww[k] as u64),
             &mut wl.hist,
         );
-        neighbor::build_gather(&self.p, &self.pairs, &self.wl, &mut self.gather);
+        neighbor::build_gather(&self.p, n_own, &self.pairs, &self.wl, &mut self.gather);
         self.refresh_kin();
         self.x_build.clear();
-        self.x_build.extend_from_slice(&self.p.x);
+        self.x_build.extend_from_slice(&self.p.x[..n_own]);
         self.wall_disp = 0.0;
         self.rebuilds += 1;
         self.timers.neighbor += t.elapsed();
@@ -446,7 +665,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
     }
 
     fn check_escape(&self) -> Result<(), StepError> {
-        for i in 0..self.p.len() {
+        for i in 0..self.n_own() {
             let x = self.p.x[i];
             if !x.iter().all(|c| c.is_finite()) {
                 return Err(StepError::NonFinite {
@@ -559,13 +778,15 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let p = &mut self.p;
         let (start, entries) = (&self.gather.start, &self.gather.entries);
         let po = &self.pairs.out;
-        let ch = chunk(p.len());
+        let n = self.halo.n_own;
+        let ch = chunk(n);
         let (wf, wn) = (&self.wl.force, &self.wl.ntf);
         let (mass, iinv, rad) = (&p.mass, &p.inv_inertia, &p.radius);
-        p.f.par_chunks_mut(ch)
-            .zip(p.t.par_chunks_mut(ch))
-            .zip(p.v.par_chunks_mut(ch))
-            .zip(p.w.par_chunks_mut(ch))
+        p.f[..n]
+            .par_chunks_mut(ch)
+            .zip(p.t[..n].par_chunks_mut(ch))
+            .zip(p.v[..n].par_chunks_mut(ch))
+            .zip(p.w[..n].par_chunks_mut(ch))
             .enumerate()
             .for_each(|(c, (((f, t), v), w))| {
                 for q in 0..f.len() {
@@ -612,8 +833,10 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 counts[w] += 1;
             }
         }
+        let tr = Instant::now();
         comm.sum_exact(&mut self.wall_acc);
         comm.sum_u64(&mut counts);
+        self.timers.reduce += tr.elapsed();
         for w in 0..6 {
             self.walls.force[w] = self.wall_acc[w].value();
         }
@@ -643,7 +866,8 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let t = Instant::now();
         // 0 ke, 1 elastic, 2 Σ|F_i|, 3 Σ|f_c|, 4 solid volume, 5..14 virial (9), 14 ke trans
         let mut acc = vec![ExactSum::new(); 15];
-        for i in 0..self.p.len() {
+        let n_own = self.n_own();
+        for i in 0..n_own {
             let (m, v, w) = (self.p.mass[i], self.p.v[i], self.p.w[i]);
             let inertia = 1.0 / self.p.inv_inertia[i];
             acc[0].add(0.5 * m * v.norm_squared());
@@ -655,8 +879,12 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             let r = self.p.radius[i];
             acc[4].add(4.0 / 3.0 * std::f64::consts::PI * r * r * r);
         }
-        let mut counts = [self.p.len() as u64, 0, 0];
+        let mut counts = [n_own as u64, 0, 0];
         for k in 0..self.pairs.a.len() {
+            // a pair is counted by the owner of its lower-id particle
+            if self.pairs.a[k] as usize >= n_own {
+                continue;
+            }
             let (n, r, gap) = self.pair_geometry(k);
             if gap >= 0.0 {
                 continue;
@@ -689,8 +917,11 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 acc[5 + q].add(-f[i] * l[j]);
             }
         }
+        self.timers.stats += t.elapsed();
+        let t = Instant::now();
         comm.sum_exact(&mut acc);
         comm.sum_u64(&mut counts);
+        self.timers.reduce += t.elapsed();
         let n = counts[0].max(1) as f64;
         let nc = counts[1] + counts[2];
         let mean_f = acc[2].value() / n;
@@ -718,7 +949,6 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             wall_pressure: self.walls.mean_stress(&self.sbox),
             virial_pressure: virial,
         };
-        self.timers.stats += t.elapsed();
         s
     }
 }

@@ -106,46 +106,76 @@ pub struct CellGrid {
     n: [usize; 3],
     lo: V3,
     inv: V3,
-    /// First particle of each cell (in cell-sorted order), len cells + 1.
+    /// Axes along which the grid wraps around (a periodic axis the domain spans).
+    wrap: [bool; 3],
+    /// Start of each cell in `items`, len cells + 1.
     pub cell_start: Vec<u32>,
-    /// Cell of each particle.
-    pub cell_of: Vec<u32>,
+    /// Particle indices sorted by cell (by index within a cell).
+    pub items: Vec<u32>,
 }
 
 /// Why the grid could not be built.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridError(pub String);
 
+/// Refuses a periodic box shorter than three cut-offs along a periodic axis (the grid needs
+/// three cells there, and a particle then meets at most one image of another).
+pub fn check_periodic_box(sbox: &SimBox, cutoff: f64) -> Result<(), GridError> {
+    let l = sbox.len();
+    for k in 0..3 {
+        if sbox.periodic[k] && l[k] < 3.0 * cutoff {
+            return Err(GridError(format!(
+                "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × (largest diameter + skin) = {:.4e} m",
+                l[k],
+                3.0 * cutoff
+            )));
+        }
+    }
+    Ok(())
+}
+
 impl CellGrid {
-    /// Sets up the grid for a box and a cut-off (largest interaction distance).
+    /// Sets up a grid of cells no smaller than `cutoff`: along the `wrap` axes over the box
+    /// (`y` there lies in it), along the others over the extent of the positions `y`.
     pub fn setup(
         &mut self,
         sbox: &SimBox,
+        wrap: [bool; 3],
         cutoff: f64,
-        x_min: &V3,
-        x_max: &V3,
+        y: &[V3],
     ) -> Result<(), GridError> {
-        let l = sbox.len();
+        let (mn, mx) = y.iter().fold(
+            (V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY)),
+            |(a, b), x| (a.inf(x), b.sup(x)),
+        );
         for k in 0..3 {
-            let (lo, hi) = if sbox.periodic[k] {
+            let (lo, hi) = if wrap[k] {
                 (sbox.lo[k], sbox.hi[k])
+            } else if y.is_empty() {
+                (0.0, cutoff)
             } else {
-                (x_min[k].min(sbox.lo[k]), x_max[k].max(sbox.hi[k]))
+                (mn[k], mx[k])
             };
             let ext = (hi - lo).max(cutoff);
             let mut n = ((ext / cutoff).floor() as usize).max(1);
-            if sbox.periodic[k] && n < 3 {
+            if wrap[k] && n < 3 {
                 return Err(GridError(format!(
                     "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × (largest diameter + skin) = {:.4e} m",
-                    l[k],
+                    hi - lo,
                     3.0 * cutoff
                 )));
             }
-            n = n.min(1 << 10);
+            if !wrap[k] {
+                n = n.min(1 << 10);
+            } else if n > 1 << 10 {
+                // a wrapping axis keeps cells that tile the box exactly
+                n = 1 << 10;
+            }
             self.n[k] = n;
             self.lo[k] = lo;
             self.inv[k] = n as f64 / ext;
         }
+        self.wrap = wrap;
         Ok(())
     }
 
@@ -155,10 +185,10 @@ impl CellGrid {
     }
 
     #[inline]
-    fn coord(&self, xw: &V3) -> [usize; 3] {
+    fn coord(&self, y: &V3) -> [usize; 3] {
         let mut c = [0usize; 3];
         for k in 0..3 {
-            let v = ((xw[k] - self.lo[k]) * self.inv[k]).floor();
+            let v = ((y[k] - self.lo[k]) * self.inv[k]).floor();
             c[k] = if v < 0.0 {
                 0
             } else {
@@ -173,42 +203,55 @@ impl CellGrid {
         (c[0] * self.n[1] + c[1]) * self.n[2] + c[2]
     }
 
-    /// Cell-sorted order of the particles (a permutation: new k holds old perm[k]).
-    pub fn sort_order(&mut self, p: &Particles, sbox: &SimBox) -> Vec<usize> {
-        let n = p.len();
+    /// Bins the positions `y`: fills `items` (indices sorted by cell) and `cell_start`.
+    pub fn bin(&mut self, y: &[V3]) {
         let cells = self.cells();
-        let cell_of: Vec<u32> =
-            p.x.iter()
-                .map(|x| self.flat(self.coord(&sbox.wrap(x))) as u32)
-                .collect();
-        self.cell_of = cell_of;
+        let cell_of: Vec<u32> = y.iter().map(|x| self.flat(self.coord(x)) as u32).collect();
         let mut count = vec![0u32; cells + 1];
-        for &c in &self.cell_of {
+        for &c in &cell_of {
             count[c as usize + 1] += 1;
         }
         for c in 0..cells {
             count[c + 1] += count[c];
         }
         let mut next = count.clone();
-        let mut perm = vec![0usize; n];
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            perm[next[c as usize] as usize] = i;
+        self.items.clear();
+        self.items.resize(y.len(), 0);
+        for (i, &c) in cell_of.iter().enumerate() {
+            self.items[next[c as usize] as usize] = i as u32;
             next[c as usize] += 1;
         }
         self.cell_start = count;
-        let old = std::mem::take(&mut self.cell_of);
-        self.cell_of.extend(perm.iter().map(|&i| old[i]));
-        perm
     }
 }
 
-/// Builds the pair list of particles already sorted by [`CellGrid::sort_order`]: every pair
-/// with `|x_b − x_a + s| < R_a + R_b + skin`, `a` the lower id.
+/// The position of a particle in the cell grid of its rank (the frame): wrapped into the
+/// box on periodic axes, then moved by its image `offset` (box lengths); returns it and the
+/// integer `g` with frame = x + g L.
+#[inline]
+pub fn frame(sbox: &SimBox, x: &V3, offset: &[i32; 3]) -> (V3, [i32; 3]) {
+    let img = sbox.image(x);
+    let l = sbox.len();
+    let g = [0, 1, 2].map(|k| offset[k] - img[k]);
+    let y = V3::new(
+        x.x + g[0] as f64 * l.x,
+        x.y + g[1] as f64 * l.y,
+        x.z + g[2] as f64 * l.z,
+    );
+    (y, g)
+}
+
+/// Builds the pair list from a grid binned on the frame positions: every pair with
+/// `|x_b − x_a + s| < R_a + R_b + skin`, `a` the lower id, except pairs of two ghosts
+/// (indices `n_own..`). The shift `s = m L` has the integer `m = c + g_b − g_a`, `c` the
+/// wrap-around of the cell stencil, `g` the frame integers: the same bits on any rank.
 pub fn build_pairs<H: Copy + Default>(
     grid: &CellGrid,
     p: &Particles,
+    g: &[[i32; 3]],
     sbox: &SimBox,
     skin: f64,
+    n_own: usize,
     out: &mut PairList<H>,
 ) {
     out.a.clear();
@@ -218,7 +261,7 @@ pub fn build_pairs<H: Copy + Default>(
     out.shifts.push(V3::zeros());
     let l = sbox.len();
     let n = grid.n;
-    let img: Vec<[i32; 3]> = p.x.iter().map(|x| sbox.image(x)).collect();
+    let items = &grid.items;
     for cx in 0..n[0] {
         for cy in 0..n[1] {
             for cz in 0..n[2] {
@@ -234,7 +277,7 @@ pub fn build_pairs<H: Copy + Default>(
                     for (k, (cc, o)) in [(cx, ox), (cy, oy), (cz, oz)].into_iter().enumerate() {
                         let v = cc as i64 + o as i64;
                         if v < 0 || v >= n[k] as i64 {
-                            if !sbox.periodic[k] {
+                            if !grid.wrap[k] {
                                 skip = true;
                                 break;
                             }
@@ -250,11 +293,15 @@ pub fn build_pairs<H: Copy + Default>(
                     let d = grid.flat(q);
                     let (t0, t1) = (grid.cell_start[d] as usize, grid.cell_start[d + 1] as usize);
                     let same = ox == 0 && oy == 0 && oz == 0;
-                    for i in s0..s1 {
-                        let jstart = if same { i + 1 } else { t0 };
-                        for j in jstart..t1 {
-                            // image shift of j relative to i, in box lengths
-                            let m = [0, 1, 2].map(|k| cs[k] + img[i][k] - img[j][k]);
+                    for u in s0..s1 {
+                        let i = items[u] as usize;
+                        let jstart = if same { u + 1 } else { t0 };
+                        for &j in &items[jstart..t1] {
+                            let j = j as usize;
+                            if i >= n_own && j >= n_own {
+                                continue;
+                            }
+                            let m = [0, 1, 2].map(|k| cs[k] + g[j][k] - g[i][k]);
                             let sv =
                                 V3::new(m[0] as f64 * l.x, m[1] as f64 * l.y, m[2] as f64 * l.z);
                             let dvec = (p.x[j] - p.x[i]) + sv;
@@ -325,16 +372,17 @@ const HALF_STENCIL: [(i32, i32, i32); 14] = [
     (1, 1, 1),
 ];
 
-/// Lists the particles within `R + skin` of each active wall.
+/// Lists the owned particles (`0..n_own`) within `R + skin` of each active wall.
 pub fn build_walls<H: Copy + Default>(
     p: &Particles,
+    n_own: usize,
     sbox: &SimBox,
     skin: f64,
     out: &mut WallList<H>,
 ) {
     out.p.clear();
     out.wall.clear();
-    for i in 0..p.len() {
+    for i in 0..n_own {
         for k in 0..3 {
             if sbox.periodic[k] {
                 continue;
@@ -364,12 +412,20 @@ pub fn build_walls<H: Copy + Default>(
 /// Builds the per-particle gather lists: the pairs where the particle is `b`, sorted by
 /// partner id, then its walls. (Its pairs as `a` are summed in the pair pass itself, in the
 /// order of the list: by partner id.)
-pub fn build_gather<H>(p: &Particles, pairs: &PairList<H>, walls: &WallList<H>, out: &mut Gather) {
-    let n = p.len();
+pub fn build_gather<H>(
+    p: &Particles,
+    n_own: usize,
+    pairs: &PairList<H>,
+    walls: &WallList<H>,
+    out: &mut Gather,
+) {
+    let n = n_own;
     out.start.clear();
     out.start.resize(n + 1, 0);
     for k in 0..pairs.a.len() {
-        out.start[pairs.b[k] as usize + 1] += 1;
+        if (pairs.b[k] as usize) < n {
+            out.start[pairs.b[k] as usize + 1] += 1;
+        }
     }
     for &i in &walls.p {
         out.start[i as usize + 1] += 1;
@@ -389,7 +445,9 @@ pub fn build_gather<H>(p: &Particles, pairs: &PairList<H>, walls: &WallList<H>, 
     };
     for k in 0..pairs.a.len() {
         let (a, b) = (pairs.a[k] as usize, pairs.b[k] as usize);
-        put(b, (k as u32) << 2 | AS_B, p.id[a], &mut next);
+        if b < n {
+            put(b, (k as u32) << 2 | AS_B, p.id[a], &mut next);
+        }
     }
     for k in 0..walls.p.len() {
         put(
@@ -496,19 +554,15 @@ mod tests {
         (p, sbox)
     }
 
-    fn cell_list(mut p: Particles, sbox: &SimBox, skin: f64) -> Vec<(u64, u64)> {
+    fn cell_list(p: Particles, sbox: &SimBox, skin: f64) -> Vec<(u64, u64)> {
         let mut grid = CellGrid::default();
         let rmax = p.radius_range().1;
-        let (mn, mx) =
-            p.x.iter()
-                .fold((V3::repeat(f64::MAX), V3::repeat(f64::MIN)), |(a, b), x| {
-                    (a.inf(x), b.sup(x))
-                });
-        grid.setup(sbox, 2.0 * rmax + skin, &mn, &mx).unwrap();
-        let perm = grid.sort_order(&p, sbox);
-        p.permute(&perm);
+        let (y, g): (Vec<V3>, Vec<[i32; 3]>) =
+            p.x.iter().map(|x| frame(sbox, x, &[0; 3])).unzip();
+        grid.setup(sbox, sbox.periodic, 2.0 * rmax + skin, &y).unwrap();
+        grid.bin(&y);
         let mut pairs = PairList::<()>::default();
-        build_pairs(&grid, &p, sbox, skin, &mut pairs);
+        build_pairs(&grid, &p, &g, sbox, skin, p.len(), &mut pairs);
         let mut v: Vec<(u64, u64)> = (0..pairs.a.len())
             .map(|k| {
                 let (a, b) = (pairs.a[k] as usize, pairs.b[k] as usize);

@@ -66,11 +66,11 @@ impl std::fmt::Display for RunError {
 }
 
 /// The log's column header.
-pub const HEADER: &str = "      step         time    solid_frac     p_wall(Pa)      z       ke(J)  ke_tr/elastic   unbalanced   Mpart-steps/s";
+pub const HEADER: &str = "      step         time    solid_frac     p_wall(Pa)      z       ke(J)  ke_tr/elastic   unbalanced   Mpart-steps/s  imbalance";
 
-fn log_row(md_step: u64, time: f64, s: &Stats, rate: f64) -> String {
+fn log_row(md_step: u64, time: f64, s: &Stats, rate: f64, imbalance: f64) -> String {
     format!(
-        "{md_step:>10} {time:>12.6e} {:>13.6} {:>14.6e} {:>6.3} {:>11.4e} {:>13.4e} {:>12.4e} {:>15.3}",
+        "{md_step:>10} {time:>12.6e} {:>13.6} {:>14.6e} {:>6.3} {:>11.4e} {:>13.4e} {:>12.4e} {:>15.3} {imbalance:>10.3}",
         s.solid_fraction,
         s.wall_pressure,
         s.coordination,
@@ -81,7 +81,8 @@ fn log_row(md_step: u64, time: f64, s: &Stats, rate: f64) -> String {
     )
 }
 
-/// Builds the state-file content of this rank.
+/// Builds the state-file content of this rank: its owned particles, and the contacts whose
+/// first particle (the lower id) it owns, so that each contact is in one rank's rows.
 pub fn state_of<N: NormalLaw, T: TangentialLaw>(
     md: &Md<N, T>,
     scene: &Scene,
@@ -89,8 +90,14 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
     converged: bool,
     nu: f64,
 ) -> State {
+    use crate::analysis::stress::{add_contact, scale_by_volume, Side};
     let p = &md.p;
+    let n_own = md.n_own();
     let mut c = ContactRows::default();
+    // rows of the pairs whose first particle is a ghost: for the stress of the second only
+    let mut ghost_rows = ContactRows::default();
+    let mut pair_row: Vec<Option<(bool, usize)>> = vec![None; md.pairs.a.len()];
+    let mut wall_row: Vec<Option<usize>> = vec![None; md.wl.p.len()];
     for k in 0..md.pairs.a.len() {
         let (n, _, gap) = md.pair_geometry(k);
         if gap >= 0.0 {
@@ -101,14 +108,16 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         let fnm = -f.dot(&n);
         let ft = f + n * fnm;
         let point = md.sbox.wrap(&(p.x[a] + n * (p.radius[a] + 0.5 * gap)));
-        c.i.push(p.id[a]);
-        c.j.push(p.id[b]);
-        c.point.push(point.into());
-        c.normal.push(n.into());
-        c.fnormal.push(fnm);
-        c.ft.push(ft.into());
-        c.gap.push(gap);
-        c.history.push(T::history_vector(&md.pairs.hist[k]).into());
+        let rows = if a < n_own { &mut c } else { &mut ghost_rows };
+        rows.i.push(p.id[a]);
+        rows.j.push(p.id[b]);
+        rows.point.push(point.into());
+        rows.normal.push(n.into());
+        rows.fnormal.push(fnm);
+        rows.ft.push(ft.into());
+        rows.gap.push(gap);
+        rows.history.push(T::history_vector(&md.pairs.hist[k]).into());
+        pair_row[k] = Some((a >= n_own, rows.i.len() - 1));
     }
     for k in 0..md.wl.p.len() {
         let gap = md.wall_gap(k);
@@ -133,19 +142,43 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         c.ft.push(ft.into());
         c.gap.push(gap);
         c.history.push(T::history_vector(&md.wl.hist[k]).into());
+        wall_row[k] = Some(c.i.len() - 1);
     }
-    let stress = crate::analysis::stress::particle_stress(&p.id, &p.radius, &c, nu);
+    // Each particle sums its contacts in the order of its forces (pairs as the lower id by
+    // partner id, then as the higher id by partner id, then walls): the same bits on any
+    // number of ranks.
+    let mut stress = vec![[0.0f64; 9]; n_own];
+    let (start, entries) = (&md.gather.start, &md.gather.entries);
+    for (i, s) in stress.iter_mut().enumerate() {
+        let r = p.radius[i];
+        for row in &pair_row[md.pairs.a_start[i] as usize..md.pairs.a_start[i + 1] as usize] {
+            if let Some((_, row)) = row {
+                add_contact(s, r, &c, *row, Side::I);
+            }
+        }
+        for &e in &entries[start[i] as usize..start[i + 1] as usize] {
+            let k = (e >> 2) as usize;
+            if e & 3 == crate::neighbor::AS_B {
+                if let Some((ghost, row)) = pair_row[k] {
+                    add_contact(s, r, if ghost { &ghost_rows } else { &c }, row, Side::J);
+                }
+            } else if let Some(row) = wall_row[k] {
+                add_contact(s, r, &c, row, Side::I);
+            }
+        }
+        scale_by_volume(s, r, nu);
+    }
     let pressure = stress
         .iter()
         .map(crate::analysis::stress::pressure)
         .collect();
     let particles = ParticleRows {
-        id: p.id.clone(),
-        radius: p.radius.clone(),
-        density: p.density.clone(),
-        position: p.x.iter().map(|x| md.sbox.wrap(x).into()).collect(),
-        velocity: p.v.iter().map(|v| (*v).into()).collect(),
-        angular_velocity: p.w.iter().map(|w| (*w).into()).collect(),
+        id: p.id[..n_own].to_vec(),
+        radius: p.radius[..n_own].to_vec(),
+        density: p.density[..n_own].to_vec(),
+        position: p.x[..n_own].iter().map(|x| md.sbox.wrap(x).into()).collect(),
+        velocity: p.v[..n_own].iter().map(|v| (*v).into()).collect(),
+        angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
         stress,
         pressure,
     };
@@ -221,7 +254,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
         let mut last_stats = md.stats(comm);
         let mut t_rate = Instant::now();
         let mut rate_steps = 0u64;
-        log.line(&log_row(md.step, md.time, &last_stats, 0.0));
+        log.line(&log_row(md.step, md.time, &last_stats, 0.0, md.imbalance));
         loop {
             let done = md.step - start;
             match &stage.kind {
@@ -263,7 +296,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
                 } else {
                     0.0
                 };
-                log.line(&log_row(md.step, md.time, &last_stats, rate));
+                log.line(&log_row(md.step, md.time, &last_stats, rate, md.imbalance));
                 t_rate = Instant::now();
                 rate_steps = 0;
                 good.clone_from(md);
