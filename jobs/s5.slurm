@@ -1,40 +1,39 @@
 #!/bin/bash
-# SLURM job: the paper-size dry sample S5 (inputs/s5.in, 8000 spheres, MD) on one node,
-# one MPI task with --cpus-per-task rayon threads.
+# SLURM job: sample S5: dry frictional spheres, 8000, isotropic compaction at 100 Pa (MD),
+# inputs/s5.in, on one node: 4 MPI tasks (domains) x 2 rayon threads each.
 #
 # Build first, on a login node, from the repository root, with the cluster's MPI and
-# parallel HDF5 (the same modules as below):
+# parallel HDF5 (load the same modules as below):
 #   module load mpich hdf5/parallel          # example names: see `module avail`
 #   export HDF5_DIR=<prefix of the parallel HDF5>   # the directory holding include/ and lib/
-#                                                   # e.g. $HDF5_ROOT or $HDF5_DIR set by the module,
-#                                                   # or the parent of the bin/ holding h5pcc
 #   cargo build --release
 # then submit from the repository root:  sbatch jobs/s5.slurm
-#
-# One task only: this version refuses more than one MPI rank (domain decomposition comes
-# later). On the cluster the launcher is srun; on a Debian workstation it is mpirun.mpich
-# (see scripts/demo), the launcher of the MPICH granmpi is built against there.
+# Change the layout with sbatch options, e.g. `sbatch --ntasks=8 --cpus-per-task=1 jobs/s5.slurm`.
+# The results do not depend on the layout (bit for bit): see docs/parallel.md.
 #
 #SBATCH --job-name=granmpi-s5
 #SBATCH --nodes=1
-#SBATCH --ntasks=1
-#SBATCH --cpus-per-task=8
+#SBATCH --ntasks=4
+#SBATCH --cpus-per-task=2
 #SBATCH --time=04:00:00
 #SBATCH --output=slurm-%x-%j.out
 set -euo pipefail
 
 # module load mpich hdf5/parallel          # example: the modules granmpi was built with
-# export HDF5_DIR=/path/to/parallel/hdf5   # only needed to build, not to run
 
 cd "${SLURM_SUBMIT_DIR:-.}"
 bin=target/release/granmpi
 [[ -x "$bin" ]] || { echo "error: $bin not found: build it first with cargo build --release" >&2; exit 1; }
 
+tasks="${SLURM_NTASKS:-4}"
 threads="${SLURM_CPUS_PER_TASK:-1}"
 out="results/s5-slurm-${SLURM_JOB_ID:-local}"
-echo "granmpi S5: $("$bin" --version), 1 task x $threads threads on $(hostname), out $out/"
+echo "granmpi s5: $("$bin" --version), $tasks tasks x $threads threads on $(hostname), out $out/"
 
 # srun does not inherit --cpus-per-task from sbatch on recent SLURM: pass it again.
+# Use the PMI your MPI expects (MPICH: --mpi=pmi2; Open MPI: --mpi=pmix); a mismatch is
+# detected and refused by granmpi.
 start=$(date +%s)
-srun --ntasks=1 --cpus-per-task="$threads" "$bin" --threads "$threads" --out "$out" inputs/s5.in
+srun --ntasks="$tasks" --cpus-per-task="$threads" --cpu-bind=cores \
+    "$bin" --threads "$threads" --out "$out" inputs/s5.in
 echo "whole run: $(($(date +%s) - start)) s; results in $out/ (final.h5, stage-<k>.h5, log.txt)"

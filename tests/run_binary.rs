@@ -1,5 +1,5 @@
 //! The `granmpi` binary end to end: a sample run under `mpirun.mpich` with its HDF5 output
-//! read back, the launcher refusing several ranks cleanly, and the hard cases that must end
+//! read back, and the hard cases that must end
 //! a run with a clear message and keep the last good state.
 
 use std::path::{Path, PathBuf};
@@ -18,7 +18,10 @@ fn root() -> PathBuf {
 
 /// Runs a command with a time limit (a hang is a failure, not a stuck CI).
 fn run_with_timeout(cmd: &mut Command, limit: Duration) -> Output {
+    use std::os::unix::process::CommandExt;
+    // its own process group, so that a hang kills the launcher and every rank it started
     let child = cmd
+        .process_group(0)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -32,7 +35,9 @@ fn run_with_timeout(cmd: &mut Command, limit: Duration) -> Output {
     match rx.recv_timeout(limit) {
         Ok(out) => out.expect("wait failed"),
         Err(_) => {
-            let _ = Command::new("kill").arg("-9").arg(id.to_string()).status();
+            let _ = Command::new("kill")
+                .args(["-9", "--", &format!("-{id}")])
+                .status();
             panic!("command hung for {:?}: {cmd:?}", start.elapsed());
         }
     }
@@ -140,27 +145,6 @@ fn quick_s5_runs_under_mpirun_and_writes_a_complete_hdf5_file() {
             .shape(),
         vec![800, 3, 3]
     );
-}
-
-#[test]
-fn several_ranks_are_refused_with_one_message_and_no_hang() {
-    let dir = tempfile::tempdir().unwrap();
-    let o = run_with_timeout(
-        Command::new(mpirun())
-            .args(["-np", "2", bin(), "--out"])
-            .arg(dir.path().join("out"))
-            .arg(root().join("inputs/quick/s5.in")),
-        Duration::from_secs(120),
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    let e = stderr(&o);
-    assert_eq!(
-        e.matches("granmpi: error:").count(),
-        1,
-        "one message from rank 0: {e}"
-    );
-    assert!(e.contains("one MPI rank"));
-    assert!(!dir.path().join("out").exists());
 }
 
 #[test]

@@ -360,9 +360,6 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let t = Instant::now();
         let d2 = self.initial_integrate();
         self.timers.integrate += t.elapsed();
-        if !d2.is_finite() {
-            return Err(self.non_finite_error());
-        }
         let wd = self.walls.advance(&mut self.sbox, self.dt);
         self.wall_disp += wd;
         let t = Instant::now();
