@@ -1,8 +1,9 @@
 #!/bin/bash
 # SLURM job: strong and weak scaling of MD on one node (scripts/scaling does the same on a
 # workstation). Strong: the reference packing inputs/bench/dense-8000.in (8000 spheres,
-# periodic, 20,000 steps) on 1, 2, 4, ... ranks of one thread. Weak: about 4000 spheres
-# per rank (inputs/bench/weak-*.in are written by scripts/scaling --inputs). Prints, per
+# periodic, 20,000 steps) on 1, 2, 4, ... ranks of one thread. Weak: 8000 spheres
+# per rank (inputs/bench/weak-*.in, written by scripts/scaling --inputs: weak-1 on one
+# rank, weak-2 on two). Prints, per
 # run, the ranks, wall time, particle-steps per second and the parallel efficiency.
 #
 # Build first, on a login node, from the repository root, with the cluster's MPI and

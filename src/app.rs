@@ -502,14 +502,21 @@ impl combos::WithLaws for Job<'_> {
                         100.0 * s / total.max(1e-12)
                     ));
                 }
-                let mut counts = [md.migrated, md.halo.ghosts as u64];
+                let n_own = md.n_own();
+                let mut counts = [
+                    md.migrated,
+                    md.halo.ghosts as u64,
+                    md.pairs.a.len() as u64,
+                    md.pairs.a.iter().filter(|&&a| (a as usize) < n_own).count() as u64,
+                ];
                 comm.sum_u64(&mut counts);
                 log.line(&format!(
-                    "# total {total:.3} s, {} neighbour rebuilds, {} load balances, {} migrations, {} ghosts now, imbalance {:.3}; final state {}",
+                    "# total {total:.3} s, {} neighbour rebuilds, {} load balances, {} migrations, {} ghosts now, {:.1}% of the pair candidates computed on two ranks, imbalance {:.3}; final state {}",
                     md.rebuilds,
                     md.balances,
                     counts[0],
                     counts[1],
+                    100.0 * (counts[2] as f64 / counts[3].max(1) as f64 - 1.0),
                     md.imbalance,
                     out_dir.join("final.h5").display()
                 ));

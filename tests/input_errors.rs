@@ -550,3 +550,27 @@ fn valid_input_passes_check() {
         dir_entries(work.path())
     );
 }
+
+#[test]
+fn balance_threshold_not_above_one() {
+    refused(
+        "balance_threshold.in",
+        Expect {
+            line: Some(22),
+            key: Some("balance.threshold"),
+            says: &["0.9 is not allowed", "allowed: a number > 1"],
+        },
+    );
+}
+
+#[test]
+fn balance_weight_unknown() {
+    refused(
+        "balance_weight.in",
+        Expect {
+            line: Some(22),
+            key: Some("balance.weight"),
+            says: &["\"contacts\" is not a balance weight", "allowed: \"pairs\", \"particles\""],
+        },
+    );
+}

@@ -817,6 +817,10 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
 
     /// Exact global wall forces and contact counts, then the servo velocities.
     pub fn wall_reduce(&mut self, comm: &dyn Comm) {
+        if !self.walls.active.iter().any(|&a| a) {
+            // a fully periodic box has no wall to sum (and no message to send)
+            return;
+        }
         let t = Instant::now();
         for a in self.wall_acc.iter_mut() {
             *a = ExactSum::new();
