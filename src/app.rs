@@ -5,12 +5,12 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{self, InputError, PackingSource, Scene, StageKind, DT_STABILITY_FRACTION};
 use crate::domain::{mpi_comm::MpiComm, Comm, SimBox};
-use mpi::traits::Communicator;
 use crate::io::h5;
 use crate::laws::{combos, linear_dashpot::LinearDashpot, NormalLaw, TangentialLaw};
 use crate::md::Md;
 use crate::particles::{generate, Particles, V3};
 use crate::walls::Walls;
+use mpi::traits::Communicator;
 
 /// What to do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,8 +104,7 @@ pub fn run(opts: Options) -> i32 {
         let scene = config::load(&opts.input).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
         let (particles, sbox) =
             build_packing(&scene).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
-        let resolved =
-            resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
+        let resolved = resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
         Ok((pool, scene, particles, sbox, resolved))
     });
     let (pool, scene, particles, sbox, resolved) = match agree(&comm, loaded) {
@@ -125,10 +124,7 @@ pub fn run(opts: Options) -> i32 {
 
 /// Makes a per-rank outcome collective: when any rank failed, every rank returns the exit
 /// code of the lowest failing rank, and only that rank carries the message.
-pub fn agree<T>(
-    comm: &dyn Comm,
-    r: Result<T, (i32, String)>,
-) -> Result<T, (i32, Option<String>)> {
+pub fn agree<T>(comm: &dyn Comm, r: Result<T, (i32, String)>) -> Result<T, (i32, Option<String>)> {
     let code = r.as_ref().err().map_or(0, |e| e.0);
     let all = comm.all_gather(&[r.is_err() as u64, code as u64]);
     match all.iter().position(|v| v[0] == 1) {
@@ -153,11 +149,19 @@ pub fn launcher_mismatch(size: usize) -> Option<(bool, String)> {
         return None;
     }
     let launchers = [
-        ("OMPI_COMM_WORLD_SIZE", "OMPI_COMM_WORLD_RANK", "Open MPI's mpirun"),
+        (
+            "OMPI_COMM_WORLD_SIZE",
+            "OMPI_COMM_WORLD_RANK",
+            "Open MPI's mpirun",
+        ),
         ("PMI_SIZE", "PMI_RANK", "a PMI launcher (MPICH, Intel MPI)"),
         ("SLURM_STEP_NUM_TASKS", "SLURM_PROCID", "srun"),
     ];
-    let var = |k: &str| std::env::var(k).ok().and_then(|v| v.trim().parse::<u64>().ok());
+    let var = |k: &str| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.trim().parse::<u64>().ok())
+    };
     for (size_var, rank_var, who) in launchers {
         if let Some(n) = var(size_var).filter(|&n| n > 1) {
             let rank = var(rank_var).unwrap_or(0);
@@ -385,12 +389,11 @@ impl combos::WithLaws for Job<'_> {
             }
             e.0
         };
-        let (mut md, relax_steps) = match prepare(
-            scene, &resolved, particles, sbox, normal, tangential, comm,
-        ) {
-            Ok(x) => x,
-            Err(e) => return report(e),
-        };
+        let (mut md, relax_steps) =
+            match prepare(scene, &resolved, particles, sbox, normal, tangential, comm) {
+                Ok(x) => x,
+                Err(e) => return report(e),
+            };
         let n = comm_sum(comm, md.n_own() as u64);
         if opts.command == Command::Check {
             let info = global_info(&md, comm);
@@ -570,7 +573,8 @@ pub fn prepare<T: TangentialLaw>(
         };
         return Err((
             exit::BAD_INPUT,
-            (comm.rank() == 0).then(|| InputError::new(&scene.path, key, e.to_string()).to_string()),
+            (comm.rank() == 0)
+                .then(|| InputError::new(&scene.path, key, e.to_string()).to_string()),
         ));
     }
     // Deep overlaps in a read packing: refuse, or relax before the first stage.
@@ -636,7 +640,11 @@ pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw>(
         if gap < 0.0 {
             let i = md.wl.p[k] as usize;
             let f = -gap / md.p.radius[i];
-            let x = (md.p.id[i], crate::domain::wall_id(md.wl.wall[k] as usize), f);
+            let x = (
+                md.p.id[i],
+                crate::domain::wall_id(md.wl.wall[k] as usize),
+                f,
+            );
             if better(x, best) {
                 best = Some(x);
             }

@@ -7,43 +7,12 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use granmpi::io::h5::{self, State};
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_granmpi")
-}
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn run_with_timeout(cmd: &mut Command, limit: Duration) -> Output {
-    use std::os::unix::process::CommandExt;
-    // its own process group, so that a hang kills the launcher and every rank it started
-    let child = cmd
-        .process_group(0)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("cannot start the command");
-    let id = child.id();
-    let start = Instant::now();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(out) => out.expect("wait failed"),
-        Err(_) => {
-            let _ = Command::new("kill")
-                .args(["-9", "--", &format!("-{id}")])
-                .status();
-            panic!("command hung for {:?}: {cmd:?}", start.elapsed());
-        }
-    }
-}
+mod common;
+use common::{bin, mpirun, root, run_with_timeout};
 
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).to_string()
@@ -57,8 +26,15 @@ static MPIRUN: std::sync::Mutex<()> = std::sync::Mutex::new(());
 fn granmpi(ranks: usize, threads: usize, input: &Path, out: &Path) -> Output {
     let _one = MPIRUN.lock().unwrap_or_else(|e| e.into_inner());
     run_with_timeout(
-        Command::new("mpirun.mpich")
-            .args(["-np", &ranks.to_string(), bin(), "--threads", &threads.to_string(), "--out"])
+        Command::new(mpirun())
+            .args([
+                "-np",
+                &ranks.to_string(),
+                bin(),
+                "--threads",
+                &threads.to_string(),
+                "--out",
+            ])
             .arg(out)
             .arg(input),
         Duration::from_secs(600),
@@ -185,7 +161,10 @@ fn quick_s5_gives_the_same_bits_on_1_2_3_and_4_ranks_and_with_threads() {
     );
     // on several ranks the particles really are spread and exchanged
     for log in &logs[1..4] {
-        assert!(log.contains("domains by recursive coordinate bisection"), "{log}");
+        assert!(
+            log.contains("domains by recursive coordinate bisection"),
+            "{log}"
+        );
         let total = log.lines().find(|l| l.starts_with("# total")).unwrap();
         assert!(!total.contains(" 0 migrations"), "{total}");
         assert!(!total.contains(" 0 ghosts"), "{total}");
@@ -266,7 +245,11 @@ log_every = 1000
             dense.display()
         ),
     );
-    same_bits_for(&full, &[(1, 1), (2, 1), (3, 1), (4, 1), (2, 2)], &["final.h5"]);
+    same_bits_for(
+        &full,
+        &[(1, 1), (2, 1), (3, 1), (4, 1), (2, 2)],
+        &["final.h5"],
+    );
 }
 
 #[test]
@@ -378,18 +361,29 @@ log_every = 500
     let st = h5::read_state(&dir.path().join("runs-half/r2t1/final.h5")).unwrap();
     let on0 = st.particle_rank.iter().filter(|&&r| r == 0).count();
     let n = st.particle_rank.len();
-    assert!((on0 as f64 / n as f64 - 0.5).abs() < 0.05, "{on0} of {n} on rank 0");
+    assert!(
+        (on0 as f64 / n as f64 - 0.5).abs() < 0.05,
+        "{on0} of {n} on rank 0"
+    );
 }
 
 #[test]
 fn a_bad_input_under_two_ranks_gives_one_message_and_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let o = granmpi(2, 1, &root().join("tests/bad_inputs/dt_above_limit.in"), &out);
+    let o = granmpi(
+        2,
+        1,
+        &root().join("tests/bad_inputs/dt_above_limit.in"),
+        &out,
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
     let e = text(&o.stderr);
     assert_eq!(e.matches("granmpi: error:").count(), 1, "{e}");
-    assert!(e.contains("dt_above_limit.in:") && e.contains("md.dt"), "{e}");
+    assert!(
+        e.contains("dt_above_limit.in:") && e.contains("md.dt"),
+        "{e}"
+    );
     assert!(!out.exists());
 }
 

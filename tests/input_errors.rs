@@ -570,7 +570,10 @@ fn balance_weight_unknown() {
         Expect {
             line: Some(22),
             key: Some("balance.weight"),
-            says: &["\"contacts\" is not a balance weight", "allowed: \"pairs\", \"particles\""],
+            says: &[
+                "\"contacts\" is not a balance weight",
+                "allowed: \"pairs\", \"particles\"",
+            ],
         },
     );
 }

@@ -3,58 +3,13 @@
 //! a run with a clear message and keep the last good state.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Duration;
 
 use granmpi::io::h5::{self, partial_name};
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_granmpi")
-}
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Runs a command with a time limit (a hang is a failure, not a stuck CI).
-fn run_with_timeout(cmd: &mut Command, limit: Duration) -> Output {
-    use std::os::unix::process::CommandExt;
-    // its own process group, so that a hang kills the launcher and every rank it started
-    let child = cmd
-        .process_group(0)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("cannot start the command");
-    let id = child.id();
-    let start = Instant::now();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(out) => out.expect("wait failed"),
-        Err(_) => {
-            let _ = Command::new("kill")
-                .args(["-9", "--", &format!("-{id}")])
-                .status();
-            panic!("command hung for {:?}: {cmd:?}", start.elapsed());
-        }
-    }
-}
-
-fn mpirun() -> &'static str {
-    // the launcher of the MPI library granmpi is built against (Debian: MPICH)
-    "mpirun.mpich"
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).to_string()
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).to_string()
-}
+mod common;
+use common::{bin, mpirun, root, run_with_timeout, stderr, stdout};
 
 #[test]
 fn quick_s5_runs_under_mpirun_and_writes_a_complete_hdf5_file() {

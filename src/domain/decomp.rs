@@ -212,7 +212,10 @@ impl Decomp {
             // smallest cut with at least the target weight on the left, then the closer of
             // the two bracketing cuts
             let target = (total as u128 * left_parts as u128).div_ceil(parts as u128) as u64;
-            let (mut a, mut b) = (lo[axis], hi[axis] + 1e-9 * (hi[axis] - lo[axis]).max(1e-300));
+            let (mut a, mut b) = (
+                lo[axis],
+                hi[axis] + 1e-9 * (hi[axis] - lo[axis]).max(1e-300),
+            );
             let (mut wa, mut wb) = (0u64, total);
             for _ in 0..60 {
                 let m = 0.5 * (a + b);
@@ -298,11 +301,7 @@ mod tests {
         (0..n)
             .map(|_| {
                 let x: f64 = rng.random();
-                [
-                    if half { 0.5 * x } else { x },
-                    rng.random(),
-                    rng.random(),
-                ]
+                [if half { 0.5 * x } else { x }, rng.random(), rng.random()]
             })
             .collect()
     }
@@ -321,14 +320,7 @@ mod tests {
             let s = points(10_000, 3, half);
             let w = vec![1u64; s.len()];
             for parts in [2, 3, 4, 7] {
-                let d = Decomp::bisect(
-                    &s,
-                    &w,
-                    parts,
-                    [false; 3],
-                    &V3::new(2.0, 1.0, 1.0),
-                    &Serial,
-                );
+                let d = Decomp::bisect(&s, &w, parts, [false; 3], &V3::new(2.0, 1.0, 1.0), &Serial);
                 let c = counts(&d, &s);
                 let mean = s.len() as f64 / parts as f64;
                 let worst = *c.iter().max().unwrap() as f64 / mean;

@@ -34,7 +34,11 @@ fn put_v(out: &mut Vec<u64>, v: &V3) {
     out.extend(v.iter().map(|c| c.to_bits()));
 }
 fn get_v(w: &[u64]) -> V3 {
-    V3::new(f64::from_bits(w[0]), f64::from_bits(w[1]), f64::from_bits(w[2]))
+    V3::new(
+        f64::from_bits(w[0]),
+        f64::from_bits(w[1]),
+        f64::from_bits(w[2]),
+    )
 }
 
 fn put_static(out: &mut Vec<u64>, p: &Particles, i: usize) {
@@ -272,7 +276,8 @@ impl Halo {
             } else {
                 for w in m.chunks_exact(GHOST) {
                     push_static(p, w);
-                    self.offset.push([w[15], w[16], w[17]].map(|c| c as i64 as i32));
+                    self.offset
+                        .push([w[15], w[16], w[17]].map(|c| c as i64 as i32));
                 }
                 if p.len() > first {
                     self.recvs.push((r, first, p.len() - first));
@@ -284,11 +289,20 @@ impl Halo {
         p.t.resize(p.len(), V3::zeros());
         for (r, list) in lists.into_iter().enumerate() {
             if r != me && !list.is_empty() {
-                self.sends.push((r, list.into_iter().map(|(i, _)| i).collect()));
+                self.sends
+                    .push((r, list.into_iter().map(|(i, _)| i).collect()));
             }
         }
-        self.sbuf = self.sends.iter().map(|(_, l)| vec![0.0; 9 * l.len()]).collect();
-        self.rbuf = self.recvs.iter().map(|&(_, _, c)| vec![0.0; 9 * c]).collect();
+        self.sbuf = self
+            .sends
+            .iter()
+            .map(|(_, l)| vec![0.0; 9 * l.len()])
+            .collect();
+        self.rbuf = self
+            .recvs
+            .iter()
+            .map(|&(_, _, c)| vec![0.0; 9 * c])
+            .collect();
         self.n_own = n_own;
         self.ghosts = p.len() - n_own;
     }

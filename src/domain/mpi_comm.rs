@@ -5,9 +5,9 @@ use crate::exact::ExactSum;
 use mpi::collective::SystemOperation;
 use mpi::datatype::{Equivalence, Partition, PartitionMut};
 use mpi::request::{Request, Scope};
-use mpi::Count;
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
+use mpi::Count;
 
 /// The world communicator.
 pub struct MpiComm {
@@ -53,9 +53,7 @@ impl MpiComm {
 
     fn all_reduce<T: Equivalence + Copy>(&self, send: &[T], recv: &mut [T], op: SystemOperation) {
         mpi::request::scope(|scope| {
-            let req = self
-                .world
-                .immediate_all_reduce_into(scope, send, recv, op);
+            let req = self.world.immediate_all_reduce_into(scope, send, recv, op);
             self.finish(req);
         });
     }

@@ -552,14 +552,8 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 .iter()
                 .map(|x| halo::reduced(&self.sbox, x))
                 .collect();
-            self.decomp = Decomp::bisect(
-                &s,
-                &work,
-                size,
-                self.sbox.periodic,
-                &self.sbox.len(),
-                comm,
-            );
+            self.decomp =
+                Decomp::bisect(&s, &work, size, self.sbox.periodic, &self.sbox.len(), comm);
             // the imbalance of the new domains, before the particles move
             let mut per = vec![0u64; size];
             for (i, si) in s.iter().enumerate() {
@@ -933,7 +927,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         };
         let vol = self.sbox.volume();
         let virial = (acc[5].value() + acc[9].value() + acc[13].value()) / (3.0 * vol);
-        let s = Stats {
+        Stats {
             n: counts[0],
             pair_contacts: counts[1],
             wall_contacts: counts[2],
@@ -949,8 +943,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             solid_fraction: acc[4].value() / vol,
             wall_pressure: self.walls.mean_stress(&self.sbox),
             virial_pressure: virial,
-        };
-        s
+        }
     }
 }
 

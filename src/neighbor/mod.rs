@@ -557,9 +557,9 @@ mod tests {
     fn cell_list(p: Particles, sbox: &SimBox, skin: f64) -> Vec<(u64, u64)> {
         let mut grid = CellGrid::default();
         let rmax = p.radius_range().1;
-        let (y, g): (Vec<V3>, Vec<[i32; 3]>) =
-            p.x.iter().map(|x| frame(sbox, x, &[0; 3])).unzip();
-        grid.setup(sbox, sbox.periodic, 2.0 * rmax + skin, &y).unwrap();
+        let (y, g): (Vec<V3>, Vec<[i32; 3]>) = p.x.iter().map(|x| frame(sbox, x, &[0; 3])).unzip();
+        grid.setup(sbox, sbox.periodic, 2.0 * rmax + skin, &y)
+            .unwrap();
         grid.bin(&y);
         let mut pairs = PairList::<()>::default();
         build_pairs(&grid, &p, &g, sbox, skin, p.len(), &mut pairs);

@@ -116,7 +116,8 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         rows.fnormal.push(fnm);
         rows.ft.push(ft.into());
         rows.gap.push(gap);
-        rows.history.push(T::history_vector(&md.pairs.hist[k]).into());
+        rows.history
+            .push(T::history_vector(&md.pairs.hist[k]).into());
         pair_row[k] = Some((a >= n_own, rows.i.len() - 1));
     }
     for k in 0..md.wl.p.len() {
@@ -151,10 +152,9 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
     let (start, entries) = (&md.gather.start, &md.gather.entries);
     for (i, s) in stress.iter_mut().enumerate() {
         let r = p.radius[i];
-        for row in &pair_row[md.pairs.a_start[i] as usize..md.pairs.a_start[i + 1] as usize] {
-            if let Some((_, row)) = row {
-                add_contact(s, r, &c, *row, Side::I);
-            }
+        let own = &pair_row[md.pairs.a_start[i] as usize..md.pairs.a_start[i + 1] as usize];
+        for (_, row) in own.iter().flatten() {
+            add_contact(s, r, &c, *row, Side::I);
         }
         for &e in &entries[start[i] as usize..start[i + 1] as usize] {
             let k = (e >> 2) as usize;
@@ -176,7 +176,10 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         id: p.id[..n_own].to_vec(),
         radius: p.radius[..n_own].to_vec(),
         density: p.density[..n_own].to_vec(),
-        position: p.x[..n_own].iter().map(|x| md.sbox.wrap(x).into()).collect(),
+        position: p.x[..n_own]
+            .iter()
+            .map(|x| md.sbox.wrap(x).into())
+            .collect(),
         velocity: p.v[..n_own].iter().map(|v| (*v).into()).collect(),
         angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
         stress,
