@@ -123,7 +123,9 @@ pub struct GridError(pub String);
 pub fn check_periodic_box(sbox: &SimBox, cutoff: f64) -> Result<(), GridError> {
     let l = sbox.len();
     for k in 0..3 {
-        if sbox.periodic[k] && l[k] < 3.0 * cutoff {
+        // the same test as the grid's own (three whole cells), so that no rank's grid can
+        // fail where this check passed
+        if sbox.periodic[k] && (l[k].max(cutoff) / cutoff).floor() < 3.0 {
             return Err(GridError(format!(
                 "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × (largest diameter + skin) = {:.4e} m",
                 l[k],
