@@ -80,12 +80,6 @@ pub fn run(opts: Options) -> i32 {
     if comm.size() > 1 {
         abort_all_on_panic(comm.rank());
     }
-    let report = |e: (i32, Option<String>)| {
-        if let Some(m) = e.1 {
-            eprintln!("granmpi: error: {m}");
-        }
-        e.0
-    };
     if opts.threads == 0 {
         return report((
             exit::BAD_INPUT,
@@ -120,6 +114,14 @@ pub fn run(opts: Options) -> i32 {
         resolved,
     };
     pool.install(|| combos::dispatch(&scene, job))
+}
+
+/// Prints an agreed failure's message (on the rank that carries it); returns its exit code.
+fn report(e: (i32, Option<String>)) -> i32 {
+    if let Some(m) = e.1 {
+        eprintln!("granmpi: error: {m}");
+    }
+    e.0
 }
 
 /// Makes a per-rank outcome collective: when any rank failed, every rank returns the exit
@@ -382,12 +384,6 @@ impl combos::WithLaws for Job<'_> {
                 eprintln!("granmpi: error: {msg}");
             }
             code
-        };
-        let report = |e: (i32, Option<String>)| {
-            if let Some(m) = e.1 {
-                eprintln!("granmpi: error: {m}");
-            }
-            e.0
         };
         let (mut md, relax_steps) =
             match prepare(scene, &resolved, particles, sbox, normal, tangential, comm) {
@@ -679,7 +675,7 @@ pub fn relax_overlaps<N: NormalLaw, T: TangentialLaw>(
             md.p.v[i] = V3::zeros();
             md.p.w[i] = V3::zeros();
         }
-        md.step(comm).map_err(|e| step_message(e, comm))?;
+        md.step(comm).map_err(step_message)?;
         k += 1;
     }
     for i in 0..md.n_own() {
@@ -689,12 +685,12 @@ pub fn relax_overlaps<N: NormalLaw, T: TangentialLaw>(
     md.step = 0;
     md.time = 0.0;
     md.walls.target = target;
-    md.setup(comm).map_err(|e| step_message(e, comm))?;
+    md.setup(comm).map_err(step_message)?;
     Ok(k)
 }
 
 /// The message of a failed step on the rank that saw the failure (None elsewhere).
-fn step_message(e: crate::md::StepError, _comm: &dyn Comm) -> Option<String> {
+fn step_message(e: crate::md::StepError) -> Option<String> {
     (e != crate::md::StepError::Remote).then(|| e.to_string())
 }
 

@@ -5,14 +5,14 @@
 //! Runs of 3 and 4 ranks oversubscribe a 2-core machine: granmpi then waits politely
 //! (test and yield) instead of spinning, so they stay fast enough for the suite.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
 
 use granmpi::io::h5::{self, State};
 
 mod common;
-use common::{bin, mpirun, root, run_with_timeout};
+use common::{bin, mpirun, root, run_with_timeout, scene, write_input as write};
 
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).to_string()
@@ -169,13 +169,6 @@ fn quick_s5_gives_the_same_bits_on_1_2_3_and_4_ranks_and_with_threads() {
         assert!(!total.contains(" 0 migrations"), "{total}");
         assert!(!total.contains(" 0 ghosts"), "{total}");
     }
-}
-
-/// A scene in a temporary directory.
-fn write(dir: &Path, name: &str, body: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, body).unwrap();
-    p
 }
 
 #[test]
@@ -391,32 +384,8 @@ fn a_bad_input_under_two_ranks_gives_one_message_and_exit_2() {
 /// the last good state written by all ranks together.
 fn fails_on_one_rank(csv: &str, boundary: &str, extra: &str, expect: &str) {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("p.csv"), csv).unwrap();
-    let input = write(
-        dir.path(),
-        "fail.in",
-        &format!(
-            r#"version = 1
-method = "md"
-[particles]
-file = "p.csv"
-{extra}
-[material]
-kn = 1000.0
-restitution = 0.5
-mu = 0.4
-[box]
-boundary = {boundary}
-lo = [0.0, 0.0, 0.0]
-hi = [0.01, 0.01, 0.01]
-[[stage]]
-kind = "run"
-steps = 5000
-[output]
-log_every = 100
-"#
-        ),
-    );
+    let box_ = format!("boundary = {boundary}\nlo = [0.0, 0.0, 0.0]\nhi = [0.01, 0.01, 0.01]");
+    let input = scene(dir.path(), csv, extra, &box_, 5000);
     let out = dir.path().join("out");
     let o = granmpi(2, 1, &input, &out);
     let e = text(&o.stderr);

@@ -6,6 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
+mod common;
+use common::write_input;
+
 use granmpi::app;
 use granmpi::config::{Damping, Material};
 use granmpi::domain::{Serial, SimBox};
@@ -175,12 +178,6 @@ fn undamped_collision_conserves_energy_to_second_order_in_dt() {
 
 fn inputs() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs")
-}
-
-fn write_input(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
 }
 
 #[test]

@@ -9,7 +9,7 @@ use std::time::Duration;
 use granmpi::io::h5::{self, partial_name};
 
 mod common;
-use common::{bin, mpirun, root, run_with_timeout, stderr, stdout};
+use common::{bin, mpirun, root, run_with_timeout, scene, stderr, stdout};
 
 #[test]
 fn quick_s5_runs_under_mpirun_and_writes_a_complete_hdf5_file() {
@@ -112,35 +112,6 @@ fn version_and_help() {
     for s in ["check", "--out", "--threads", "Examples", "Exit codes"] {
         assert!(h.contains(s), "--help lacks {s}");
     }
-}
-
-/// Writes a CSV packing and an input around it; returns the input path.
-fn scene(dir: &Path, csv: &str, extra_particles: &str, box_: &str, steps: u64) -> PathBuf {
-    std::fs::write(dir.join("p.csv"), csv).unwrap();
-    let text = format!(
-        r#"version = 1
-method = "md"
-[particles]
-file = "p.csv"
-{extra_particles}
-[material]
-kn = 1000.0
-restitution = 0.5
-mu = 0.4
-[box]
-{box_}
-[md]
-dt_fraction = 0.02
-[[stage]]
-kind = "run"
-steps = {steps}
-[output]
-log_every = 100
-"#
-    );
-    let p = dir.join("scene.in");
-    std::fs::write(&p, text).unwrap();
-    p
 }
 
 /// Runs a scene that must fail at run time: exit 3, the last good state kept, no final

@@ -531,9 +531,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 ));
             }
         }
-        // Drop the ghosts.
-        let keep: Vec<usize> = (0..n_own).collect();
-        self.p.permute(&keep);
+        self.p.truncate(n_own);
         self.timers.neighbor += t.elapsed();
         // Load balance.
         let t = Instant::now();

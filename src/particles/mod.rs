@@ -81,6 +81,21 @@ impl Particles {
         apply(&mut self.t, perm);
     }
 
+    /// Keeps the first `n` particles (drops the ghosts that follow the owned ones).
+    pub fn truncate(&mut self, n: usize) {
+        self.id.truncate(n);
+        self.radius.truncate(n);
+        self.density.truncate(n);
+        self.mass.truncate(n);
+        self.inv_mass.truncate(n);
+        self.inv_inertia.truncate(n);
+        self.x.truncate(n);
+        self.v.truncate(n);
+        self.w.truncate(n);
+        self.f.truncate(n);
+        self.t.truncate(n);
+    }
+
     /// Smallest and largest radius (0, 0 when empty).
     pub fn radius_range(&self) -> (f64, f64) {
         let mut lo = f64::INFINITY;

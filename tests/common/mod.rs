@@ -2,7 +2,7 @@
 //! with a time limit.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
@@ -56,4 +56,39 @@ pub fn stderr(o: &Output) -> String {
 /// A command's standard output as text.
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+/// Writes `text` to `dir/name`; returns the path.
+pub fn write_input(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Writes a CSV packing `p.csv` and a one-stage run input `scene.in` around it (`box_`: the
+/// `[box]` lines); returns the input path.
+pub fn scene(dir: &Path, csv: &str, extra_particles: &str, box_: &str, steps: u64) -> PathBuf {
+    std::fs::write(dir.join("p.csv"), csv).unwrap();
+    let text = format!(
+        r#"version = 1
+method = "md"
+[particles]
+file = "p.csv"
+{extra_particles}
+[material]
+kn = 1000.0
+restitution = 0.5
+mu = 0.4
+[box]
+{box_}
+[md]
+dt_fraction = 0.02
+[[stage]]
+kind = "run"
+steps = {steps}
+[output]
+log_every = 100
+"#
+    );
+    write_input(dir, "scene.in", &text)
 }
