@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::config::{self, InputError, PackingSource, Scene, StageKind, DT_STABILITY_FRACTION};
 use crate::domain::{mpi_comm::MpiComm, Comm, SimBox};
 use crate::io::h5;
-use crate::laws::{combos, linear_dashpot::LinearDashpot, NormalLaw, TangentialLaw};
+use crate::laws::{combos, linear_dashpot::LinearDashpot, CohesionLaw, NormalLaw, TangentialLaw};
 use crate::md::Md;
 use crate::particles::{generate, Particles, V3};
 use crate::walls::Walls;
@@ -368,7 +368,12 @@ impl Write for Tee {
 
 impl combos::WithLaws for Job<'_> {
     type Out = i32;
-    fn call<T: TangentialLaw>(self, normal: LinearDashpot, tangential: T) -> i32 {
+    fn call<T: TangentialLaw, C: CohesionLaw>(
+        self,
+        normal: LinearDashpot,
+        tangential: T,
+        cohesion: C,
+    ) -> i32 {
         let Job {
             scene,
             opts,
@@ -386,7 +391,7 @@ impl combos::WithLaws for Job<'_> {
             code
         };
         let (mut md, relax_steps) =
-            match prepare(scene, &resolved, particles, sbox, normal, tangential, comm) {
+            match prepare(scene, &resolved, particles, sbox, (normal, tangential, cohesion), comm) {
                 Ok(x) => x,
                 Err(e) => return report(e),
             };
@@ -538,22 +543,22 @@ impl combos::WithLaws for Job<'_> {
 /// overlaps of a read packing (refused, or relaxed when the input asks for it). Returns the
 /// system and the number of relaxation steps taken, or an exit code and a message.
 #[allow(clippy::type_complexity)]
-pub fn prepare<T: TangentialLaw>(
+pub fn prepare<T: TangentialLaw, C: CohesionLaw>(
     scene: &Scene,
     r: &Resolved,
     particles: Particles,
     sbox: SimBox,
-    normal: LinearDashpot,
-    tangential: T,
+    laws: (LinearDashpot, T, C),
     comm: &dyn Comm,
-) -> Result<(Md<LinearDashpot, T>, Option<u64>), (i32, Option<String>)> {
+) -> Result<(Md<LinearDashpot, T, C>, Option<u64>), (i32, Option<String>)> {
+    let (normal, tangential, cohesion) = laws;
     let mass: f64 = particles.mass.iter().sum();
     let rho = mass / particles.solid_volume();
     let rate_scale = scene.inertial_number / (rho.sqrt() * r.mean_d);
     let walls = Walls::new(&sbox, r.servo_gain, r.max_wall_speed, rate_scale);
     let gravity = scene.gravity.map(V3::from);
-    let mut md = Md::new(
-        particles, sbox, walls, normal, tangential, gravity, r.dt, r.skin,
+    let mut md = Md::with_cohesion(
+        particles, sbox, walls, normal, tangential, cohesion, gravity, r.dt, r.skin,
     );
     md.wall_tangential = tangential.with_mu(scene.wall_friction);
     md.balance = crate::md::Balance {
@@ -612,8 +617,8 @@ fn comm_sum(comm: &dyn Comm, x: u64) -> u64 {
 
 /// The deepest overlap of the current contact lists over all ranks: (id, id or wall id,
 /// overlap / smaller radius); ties go to the lowest ids. Collective.
-pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw>(
-    md: &Md<N, T>,
+pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &Md<N, T, C>,
     comm: &dyn Comm,
 ) -> Option<(u64, u64, f64)> {
     let mut best: Option<(u64, u64, f64)> = None;
@@ -657,8 +662,8 @@ pub fn deepest_overlap<N: NormalLaw, T: TangentialLaw>(
 /// Relaxes deep overlaps by quenched steps (collective; the error message only on the rank
 /// that reports it) (velocities zeroed before each step, walls fixed):
 /// a gradient descent on the elastic energy with step (ω dt)²/2 < 1, stable for any overlap.
-pub fn relax_overlaps<N: NormalLaw, T: TangentialLaw>(
-    md: &mut Md<N, T>,
+pub fn relax_overlaps<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &mut Md<N, T, C>,
     comm: &dyn Comm,
     max_overlap: f64,
 ) -> Result<u64, Option<String>> {
@@ -703,7 +708,7 @@ struct GlobalInfo {
     walls: u64,
 }
 
-fn global_info<N: NormalLaw, T: TangentialLaw>(md: &Md<N, T>, comm: &dyn Comm) -> GlobalInfo {
+fn global_info<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(md: &Md<N, T, C>, comm: &dyn Comm) -> GlobalInfo {
     let n = md.n_own();
     let mut acc = vec![crate::exact::ExactSum::new()];
     let mut ext = [f64::NEG_INFINITY; 2];
@@ -728,10 +733,10 @@ fn global_info<N: NormalLaw, T: TangentialLaw>(md: &Md<N, T>, comm: &dyn Comm) -
     }
 }
 
-fn print_resolved<N: NormalLaw, T: TangentialLaw>(
+fn print_resolved<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     scene: &Scene,
     r: &Resolved,
-    md: &Md<N, T>,
+    md: &Md<N, T, C>,
     n: u64,
     info: &GlobalInfo,
 ) {
@@ -845,15 +850,19 @@ struct SerialJob<'a> {
 
 impl combos::WithLaws for SerialJob<'_> {
     type Out = Result<SerialRun, String>;
-    fn call<T: TangentialLaw>(self, normal: LinearDashpot, tangential: T) -> Self::Out {
+    fn call<T: TangentialLaw, C: CohesionLaw>(
+        self,
+        normal: LinearDashpot,
+        tangential: T,
+        cohesion: C,
+    ) -> Self::Out {
         let comm = crate::domain::Serial;
         let (mut md, _) = prepare(
             self.scene,
             &self.resolved,
             self.particles,
             self.sbox,
-            normal,
-            tangential,
+            (normal, tangential, cohesion),
             &comm,
         )
         .map_err(|e| e.1.unwrap_or_default())?;

@@ -93,6 +93,7 @@ mod tests {
             ft: vec![[0.0; 3]],
             gap: vec![-1e-3],
             history: vec![[0.0; 3]],
+            ..Default::default()
         };
         let s = particle_stress(&[1, 2], &[0.5, 0.5], &c, 1.0);
         let v = std::f64::consts::PI / 6.0;

@@ -93,6 +93,21 @@ pub enum WallMode {
     Servo,
 }
 
+/// The liquid of a wet scene, SI units (physics.md §3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wet {
+    /// Gravimetric water content (liquid mass over solid mass).
+    pub water_content: f64,
+    /// Liquid density, kg/m³.
+    pub density: f64,
+    /// Surface tension, N/m.
+    pub surface_tension: f64,
+    /// Contact angle, radians.
+    pub contact_angle: f64,
+    /// The decay-length constant c.
+    pub lambda_c: f64,
+}
+
 /// One resolved protocol stage.
 #[derive(Debug, Clone, PartialEq)]
 pub enum StageKind {
@@ -107,6 +122,8 @@ pub enum StageKind {
     Relaxation {
         /// Walls fixed or servo-controlled.
         walls: WallMode,
+        /// The pressure servo walls hold, Pa (None: the last one).
+        pressure: Option<f64>,
     },
     /// A fixed number of steps.
     Run {
@@ -114,7 +131,11 @@ pub enum StageKind {
         steps: u64,
         /// Walls fixed or servo-controlled.
         walls: WallMode,
+        /// The pressure servo walls hold, Pa (None: the last one).
+        pressure: Option<f64>,
     },
+    /// Distributes the liquid over the pairs (no steps): the stages before are dry.
+    Wet,
 }
 
 /// A stage with its equilibrium thresholds.
@@ -183,6 +204,8 @@ pub struct Scene {
     pub balance_threshold: f64,
     /// Balance by pair candidates (true) or particle counts.
     pub balance_by_pairs: bool,
+    /// The liquid, when capillary cohesion is on.
+    pub cohesion: Option<Wet>,
 }
 
 /// Largest accepted time step as a fraction of the contact time (physics.md §1).
@@ -290,7 +313,7 @@ fn required_hint(key: &str) -> String {
         "kn" => "the normal stiffness kn, N/m; allowed: a number > 0".into(),
         "mu" => "the friction coefficient; allowed: a number >= 0".into(),
         "stage" => "at least one [[stage]] table; allowed kinds: \"compaction\", \"relaxation\", \"run\"".into(),
-        "kind" => "the stage kind; allowed: \"compaction\", \"relaxation\", \"run\"".into(),
+        "kind" => "the stage kind; allowed: \"compaction\", \"relaxation\", \"run\", \"wet\"".into(),
         _ => "see docs/input.md".into(),
     }
 }
@@ -426,12 +449,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         }
         m => return Err(c.err("method", format!("unknown method \"{m}\"; allowed: \"md\""))),
     };
-    if inp.effects.cohesion {
-        return Err(c.err(
-            "effects.cohesion",
-            "capillary cohesion is not available in this version; allowed: false",
-        ));
-    }
+    let cohesion = wet(&c, inp.effects.cohesion, inp.liquid.as_ref())?;
     let gravity = match inp.effects.gravity {
         Some(g) if g.iter().any(|x| !x.is_finite()) => {
             return Err(c.err("effects.gravity", "must be three finite numbers (m/s²)"))
@@ -727,6 +745,23 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
     for (i, s) in inp.stages.iter().enumerate() {
         stages.push(stage(&c, i, s, &periodic, &mut have_pressure)?);
     }
+    let wet_stages: Vec<usize> = (0..stages.len())
+        .filter(|&i| stages[i].kind == StageKind::Wet)
+        .collect();
+    if let Some(&i) = wet_stages.first() {
+        if cohesion.is_none() {
+            return Err(c.err(
+                &format!("stage[{i}].kind"),
+                "\"wet\" distributes the liquid of a wet scene: it needs effects.cohesion = true (and a [liquid] table, or its defaults)",
+            ));
+        }
+    }
+    if let Some(&i) = wet_stages.get(1) {
+        return Err(c.err(
+            &format!("stage[{i}].kind"),
+            "the liquid is distributed once: only one \"wet\" stage is allowed",
+        ));
+    }
 
     // Load balance.
     let balance_threshold = inp.balance.threshold.unwrap_or(1.1);
@@ -778,7 +813,47 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         output: inp.output.clone(),
         balance_threshold,
         balance_by_pairs,
+        cohesion,
     })
+}
+
+/// The `[liquid]` table, checked against `effects.cohesion`.
+fn wet(c: &Checker, on: bool, l: Option<&schema::LiquidIn>) -> Result<Option<Wet>, InputError> {
+    if !on {
+        if l.is_some() {
+            return Err(c.err(
+                "liquid",
+                "a [liquid] table needs effects.cohesion = true (a dry scene has no liquid); allowed: remove it, or set effects.cohesion = true",
+            ));
+        }
+        return Ok(None);
+    }
+    let d = schema::LiquidIn::default();
+    let l = l.unwrap_or(&d);
+    let water_content = c.non_negative("liquid.water_content", l.water_content.unwrap_or(0.007))?;
+    if water_content > 0.1 {
+        return Err(c.err(
+            "liquid.water_content",
+            format!("{water_content} is beyond the pendular state the bridge model describes; allowed: [0, 0.1] (the paper uses 0.007)"),
+        ));
+    }
+    let density = c.positive("liquid.density", l.density.unwrap_or(1000.0))?;
+    let surface_tension = c.positive("liquid.surface_tension", l.surface_tension.unwrap_or(0.0728))?;
+    let theta = l.contact_angle.unwrap_or(0.0);
+    if !(theta.is_finite() && (0.0..90.0).contains(&theta)) {
+        return Err(c.err(
+            "liquid.contact_angle",
+            format!("must be in degrees in [0, 90) (a bridge attracts only when cos θ > 0), got {theta}"),
+        ));
+    }
+    let lambda_c = c.positive("liquid.lambda_c", l.lambda_c.unwrap_or(0.9))?;
+    Ok(Some(Wet {
+        water_content,
+        density,
+        surface_tension,
+        contact_angle: theta.to_radians(),
+        lambda_c,
+    }))
 }
 
 fn fp_is_h5(p: &PackingSource) -> bool {
@@ -797,8 +872,9 @@ fn stage(
         if set {
             let allowed = match kind {
                 "compaction" => "`kind`, `name`, `pressure`, `pressure_tolerance`, `max_unbalanced`, `max_ke_ratio`, `max_ke_per_particle`, `max_steps`, `check_every`",
-                "relaxation" => "`kind`, `name`, `walls`, `max_unbalanced`, `max_ke_ratio`, `max_ke_per_particle`, `max_steps`, `check_every`",
-                _ => "`kind`, `name`, `steps`, `walls`, `check_every`",
+                "relaxation" => "`kind`, `name`, `walls`, `pressure` (with walls = \"servo\"), `max_unbalanced`, `max_ke_ratio`, `max_ke_per_particle`, `max_steps`, `check_every`",
+                "wet" => "`kind`, `name`",
+                _ => "`kind`, `name`, `steps`, `walls`, `pressure` (with walls = \"servo\"), `check_every`",
             };
             Err(c.err(
                 &key(k),
@@ -808,14 +884,40 @@ fn stage(
             Ok(())
         }
     };
-    let walls_mode = |w: &Option<String>| -> Result<WallMode, InputError> {
+    let held = |s: &StageIn| -> Result<Option<f64>, InputError> {
+        match s.pressure {
+            None => Ok(None),
+            Some(p) => {
+                if s.walls.as_deref() != Some("servo") {
+                    return Err(c.err(
+                        &key("pressure"),
+                        "is the pressure servo walls hold: it needs walls = \"servo\" in this stage",
+                    ));
+                }
+                if !(p.is_finite() && p >= 0.0) {
+                    return Err(c.err(
+                        &key("pressure"),
+                        format!("must be a finite pressure >= 0 Pa (0 removes the confinement), got {p}"),
+                    ));
+                }
+                Ok(Some(p))
+            }
+        }
+    };
+    let walls_mode = |w: &Option<String>, explicit: bool| -> Result<WallMode, InputError> {
         match w.as_deref() {
             None | Some("fixed") => Ok(WallMode::Fixed),
             Some("servo") => {
-                if !*have_pressure {
+                if periodic.iter().all(|&x| x) {
                     return Err(c.err(
                         &key("walls"),
-                        "\"servo\" needs an earlier compaction stage (it holds that pressure)",
+                        "\"servo\" needs walls on at least one axis of box.boundary",
+                    ));
+                }
+                if !*have_pressure && !explicit {
+                    return Err(c.err(
+                        &key("walls"),
+                        "\"servo\" needs an earlier compaction stage (it holds that pressure) or a `pressure` in this stage",
                     ));
                 }
                 Ok(WallMode::Servo)
@@ -856,18 +958,33 @@ fn stage(
         }
         "relaxation" => {
             not_for("steps", s.steps.is_some(), "relaxation")?;
-            not_for("pressure", s.pressure.is_some(), "relaxation")?;
             not_for(
                 "pressure_tolerance",
                 s.pressure_tolerance.is_some(),
                 "relaxation",
             )?;
-            StageKind::Relaxation {
-                walls: walls_mode(&s.walls)?,
+            let pressure = held(s)?;
+            let walls = walls_mode(&s.walls, pressure.is_some())?;
+            *have_pressure |= pressure.is_some();
+            StageKind::Relaxation { walls, pressure }
+        }
+        "wet" => {
+            for (k, set) in [
+                ("steps", s.steps.is_some()),
+                ("pressure", s.pressure.is_some()),
+                ("pressure_tolerance", s.pressure_tolerance.is_some()),
+                ("max_unbalanced", s.max_unbalanced.is_some()),
+                ("max_ke_ratio", s.max_ke_ratio.is_some()),
+                ("max_ke_per_particle", s.max_ke_per_particle.is_some()),
+                ("max_steps", s.max_steps.is_some()),
+                ("walls", s.walls.is_some()),
+                ("check_every", s.check_every.is_some()),
+            ] {
+                not_for(k, set, "wet")?;
             }
+            StageKind::Wet
         }
         "run" => {
-            not_for("pressure", s.pressure.is_some(), "run")?;
             not_for("pressure_tolerance", s.pressure_tolerance.is_some(), "run")?;
             not_for("max_unbalanced", s.max_unbalanced.is_some(), "run")?;
             not_for("max_ke_ratio", s.max_ke_ratio.is_some(), "run")?;
@@ -882,16 +999,20 @@ fn stage(
                 s.steps,
                 "for a run stage: the number of steps, an integer >= 0",
             )?;
+            let pressure = held(s)?;
+            let walls = walls_mode(&s.walls, pressure.is_some())?;
+            *have_pressure |= pressure.is_some();
             StageKind::Run {
                 steps,
-                walls: walls_mode(&s.walls)?,
+                walls,
+                pressure,
             }
         }
         k => {
             return Err(c.err(
                 &key("kind"),
                 format!(
-                    "unknown stage kind \"{k}\"; allowed: \"compaction\", \"relaxation\", \"run\""
+                    "unknown stage kind \"{k}\"; allowed: \"compaction\", \"relaxation\", \"run\", \"wet\""
                 ),
             ))
         }

@@ -41,6 +41,24 @@ pub struct Input {
     /// Load balance of the rank domains.
     #[serde(default)]
     pub balance: BalanceIn,
+    /// The liquid of a wet scene (`effects.cohesion = true`).
+    pub liquid: Option<LiquidIn>,
+}
+
+/// `[liquid]`: the liquid bridges of a wet scene (physics.md §3). Defaults: the paper's water.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct LiquidIn {
+    /// Gravimetric water content w: liquid mass over solid mass (default 0.007).
+    pub water_content: Option<f64>,
+    /// Liquid density, kg/m³ (default 1000).
+    pub density: Option<f64>,
+    /// Surface tension γs, N/m (default 0.0728, water).
+    pub surface_tension: Option<f64>,
+    /// Contact angle θ, degrees, in [0, 90) (default 0: perfectly wettable).
+    pub contact_angle: Option<f64>,
+    /// The constant c of the decay length λ = c r^{-1/2} √(Vb/R') (default 0.9).
+    pub lambda_c: Option<f64>,
 }
 
 /// `[balance]`
@@ -124,7 +142,7 @@ pub struct EffectsIn {
     pub friction: bool,
     /// Gravity vector, m/s², or absent for none.
     pub gravity: Option<[f64; 3]>,
-    /// Capillary cohesion: not available yet (issue "wet granular media").
+    /// Capillary cohesion between particles (liquid bridges, see `[liquid]`). Default false.
     #[serde(default)]
     pub cohesion: bool,
 }
@@ -208,11 +226,12 @@ pub struct MdIn {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StageIn {
-    /// `"compaction"`, `"relaxation"` or `"run"`.
+    /// `"compaction"`, `"relaxation"`, `"run"` or `"wet"` (distribute the liquid).
     pub kind: String,
     /// Name for the log (default: the kind and its index).
     pub name: Option<String>,
-    /// Confining pressure, Pa (compaction).
+    /// Confining pressure, Pa (compaction, > 0); for relaxation and run stages with
+    /// `walls = "servo"`, the pressure the walls hold (>= 0; default: the last one).
     pub pressure: Option<f64>,
     /// Relative tolerance on every wall's stress, |σw − p| ≤ tol p (compaction; default 0.01).
     pub pressure_tolerance: Option<f64>,

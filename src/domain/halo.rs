@@ -21,14 +21,13 @@
 
 use crate::domain::decomp::Decomp;
 use crate::domain::{Comm, SimBox};
+use crate::laws::History;
 use crate::particles::{Particles, V3};
 
-/// Words of a migrating particle: id, radius, density, mass, 1/m, 1/I, x, v, w, f, t.
-const REC: usize = 21;
+/// Words of a migrating particle: id, radius, density, mass, 1/m, 1/I, x, v, w, f, t, film.
+const REC: usize = 22;
 /// Words of a ghost: id, radius, density, mass, 1/m, 1/I, x, v, w, image offset.
 const GHOST: usize = 18;
-/// Words of a history entry: two ids and three numbers.
-const HIST: usize = 5;
 
 fn put_v(out: &mut Vec<u64>, v: &V3) {
     out.extend(v.iter().map(|c| c.to_bits()));
@@ -68,6 +67,7 @@ fn push_static(p: &mut Particles, w: &[u64]) {
     p.x.push(get_v(&w[6..9]));
     p.v.push(get_v(&w[9..12]));
     p.w.push(get_v(&w[12..15]));
+    p.film.push(0);
 }
 
 /// A contact history carried by id: `((id, id or wall index), value)`.
@@ -76,15 +76,12 @@ pub type Carried<H> = Vec<((u64, u64), H)>;
 /// Sends the owned particles whose owner `dest[i]` is another rank to that rank, with the
 /// histories (`pairs` keyed by the two ids, `walls` by id and wall index) of their contacts;
 /// appends what arrives (particles after the staying ones, histories to the lists).
-/// `enc`/`dec` turn a history into three numbers and back. Collective.
-#[allow(clippy::too_many_arguments)]
-pub fn migrate<H: Copy>(
+/// Histories travel as their words, bit for bit. Collective.
+pub fn migrate<H: History, W: History>(
     p: &mut Particles,
     dest: &[usize],
     pairs: &mut Carried<H>,
-    walls: &mut Carried<H>,
-    enc: impl Fn(&H) -> V3,
-    dec: impl Fn(V3) -> H,
+    walls: &mut Carried<W>,
     comm: &dyn Comm,
 ) -> usize {
     let (me, size) = (comm.rank(), comm.size());
@@ -100,6 +97,7 @@ pub fn migrate<H: Copy>(
             put_static(&mut bodies[d], p, i);
             put_v(&mut bodies[d], &p.f[i]);
             put_v(&mut bodies[d], &p.t[i]);
+            bodies[d].push(p.film[i]);
             n_out[d] += 1;
             leaving.insert(p.id[i], d);
         }
@@ -112,7 +110,7 @@ pub fn migrate<H: Copy>(
         let db = leaving.get(b).copied().filter(|&d| Some(d) != da);
         for d in [da, db].into_iter().flatten() {
             hp[d].extend([*a, *b]);
-            put_v(&mut hp[d], &enc(h));
+            h.encode(&mut hp[d]);
             np[d] += 1;
         }
     }
@@ -121,7 +119,7 @@ pub fn migrate<H: Copy>(
     for ((a, w), h) in walls.iter() {
         if let Some(&d) = leaving.get(a) {
             hw[d].extend([*a, *w]);
-            put_v(&mut hw[d], &enc(h));
+            h.encode(&mut hw[d]);
             nw[d] += 1;
         }
     }
@@ -149,15 +147,16 @@ pub fn migrate<H: Copy>(
             push_static(p, w);
             p.f.push(get_v(&w[15..18]));
             p.t.push(get_v(&w[18..21]));
+            *p.film.last_mut().expect("a particle was pushed") = w[21];
             o += REC;
         }
         for _ in 0..npair {
-            pairs.push(((m[o], m[o + 1]), dec(get_v(&m[o + 2..o + 5]))));
-            o += HIST;
+            pairs.push(((m[o], m[o + 1]), H::decode(&m[o + 2..o + 2 + H::WORDS])));
+            o += 2 + H::WORDS;
         }
         for _ in 0..nwall {
-            walls.push(((m[o], m[o + 1]), dec(get_v(&m[o + 2..o + 5]))));
-            o += HIST;
+            walls.push(((m[o], m[o + 1]), W::decode(&m[o + 2..o + 2 + W::WORDS])));
+            o += 2 + W::WORDS;
         }
     }
     moved
@@ -350,6 +349,45 @@ impl Halo {
             p.x[g] = p.x[i];
             p.v[g] = p.v[i];
             p.w[g] = p.w[i];
+        }
+    }
+
+    /// Copies `k` numbers per particle from the owners to their ghosts: `vals` holds `k`
+    /// numbers for each local particle (owned, then ghosts); the ghosts' entries are
+    /// overwritten with their owners'. For data of the rebuilds only (fresh buffers).
+    /// Collective over the neighbouring ranks.
+    pub fn to_ghosts(&self, vals: &mut [f64], k: usize, comm: &dyn Comm) {
+        let sbuf: Vec<Vec<f64>> = self
+            .sends
+            .iter()
+            .map(|(_, list)| {
+                list.iter()
+                    .flat_map(|&i| vals[k * i as usize..k * (i as usize + 1)].iter().copied())
+                    .collect()
+            })
+            .collect();
+        let mut rbuf: Vec<Vec<f64>> = self.recvs.iter().map(|&(_, _, c)| vec![0.0; k * c]).collect();
+        if !self.sends.is_empty() || !self.recvs.is_empty() {
+            let sends: Vec<(usize, &[f64])> = self
+                .sends
+                .iter()
+                .zip(&sbuf)
+                .map(|((r, _), b)| (*r, &b[..]))
+                .collect();
+            let mut recvs: Vec<(usize, &mut [f64])> = self
+                .recvs
+                .iter()
+                .zip(rbuf.iter_mut())
+                .map(|((r, _, _), b)| (*r, &mut b[..]))
+                .collect();
+            comm.exchange_f64(&sends, &mut recvs);
+        }
+        for (q, &(_, first, count)) in self.recvs.iter().enumerate() {
+            vals[k * first..k * (first + count)].copy_from_slice(&rbuf[q]);
+        }
+        for &(i, g) in &self.self_copies {
+            let (i, g) = (i as usize, g as usize);
+            vals.copy_within(k * i..k * (i + 1), k * g);
         }
     }
 

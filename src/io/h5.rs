@@ -12,6 +12,11 @@
 //!   y lo, y hi, z lo, z hi), `point` M×3, `normal` M×3 (from i to j), `fn` (compressive
 //!   positive), `ft` M×3 (tangential force on i), `gap` (δn < 0: overlap), `history` M×3
 //!   (tangential spring), `rank`.
+//! - wet scenes only (root attribute `cohesion = 1`; a dry file has `cohesion = 0` and none of
+//!   these): root attributes `kappa`, `f0` (κ R_max), `p0` (f0/<d>²), `liquid_volume` (the
+//!   input's amount), `liquid_bridges`, `liquid_held`, `liquid_distributed`;
+//!   `/contacts/volume` (bridge volume, m³) and `/contacts/bonded` (u8), with the tensile
+//!   bonds across a gap among the contact rows (gap > 0); `/particles/liquid` (held, m³).
 //!
 //! A file is written under a temporary name and renamed when complete, so a killed run
 //! never leaves a partial file under the final name.
@@ -71,6 +76,27 @@ pub struct Meta {
     pub periodic: [bool; 3],
     /// Whether every stage so far reached its equilibrium criteria.
     pub converged: bool,
+    /// The liquid of a wet scene (None: dry).
+    pub wet: Option<WetMeta>,
+}
+
+/// Root attributes of a wet scene's file.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WetMeta {
+    /// κ = 2π γs cos θ, N/m.
+    pub kappa: f64,
+    /// Reference force κ R_max, N.
+    pub f0: f64,
+    /// Reference pressure f0 / <d>², Pa.
+    pub p0: f64,
+    /// The scene's liquid volume, m³.
+    pub liquid_volume: f64,
+    /// Liquid on the pairs, m³.
+    pub liquid_bridges: f64,
+    /// Liquid held by the particles, m³.
+    pub liquid_held: f64,
+    /// Whether the liquid has been distributed (false in the dry stages before).
+    pub distributed: bool,
 }
 
 /// Particle rows (this rank's).
@@ -92,6 +118,8 @@ pub struct ParticleRows {
     pub stress: Vec<[f64; 9]>,
     /// Particle pressures, Pa.
     pub pressure: Vec<f64>,
+    /// Liquid held outside bridges, m³ (wet scenes; empty otherwise).
+    pub liquid: Vec<f64>,
 }
 
 /// Contact rows (this rank's; each contact on exactly one rank).
@@ -113,6 +141,10 @@ pub struct ContactRows {
     pub gap: Vec<f64>,
     /// Tangential spring history, m.
     pub history: Vec<[f64; 3]>,
+    /// Bridge volume, m³ (wet scenes; empty otherwise).
+    pub volume: Vec<f64>,
+    /// Bridge formed, 0 or 1 (wet scenes; empty otherwise).
+    pub bonded: Vec<u8>,
 }
 
 /// A whole state file's content.
@@ -248,6 +280,29 @@ fn write_inner(tmp: &Path, s: &State, driver: &Driver, rank: u32) -> Result<(), 
         .create("box_hi")
         .and_then(|a| a.write(&m.box_hi[..]))
         .map_err(e)?;
+    file.new_attr::<u8>()
+        .create("cohesion")
+        .and_then(|a| a.write_scalar(&(m.wet.is_some() as u8)))
+        .map_err(e)?;
+    if let Some(w) = &m.wet {
+        for (name, v) in [
+            ("kappa", w.kappa),
+            ("f0", w.f0),
+            ("p0", w.p0),
+            ("liquid_volume", w.liquid_volume),
+            ("liquid_bridges", w.liquid_bridges),
+            ("liquid_held", w.liquid_held),
+        ] {
+            file.new_attr::<f64>()
+                .create(name)
+                .and_then(|a| a.write_scalar(&v))
+                .map_err(e)?;
+        }
+        file.new_attr::<u8>()
+            .create("liquid_distributed")
+            .and_then(|a| a.write_scalar(&(w.distributed as u8)))
+            .map_err(e)?;
+    }
     let per: Vec<u8> = m.periodic.iter().map(|&b| b as u8).collect();
     file.new_attr::<u8>()
         .shape(3)
@@ -279,6 +334,10 @@ fn write_groups(
     w.put("angular_velocity", flat3(&p.angular_velocity), 3, "rad/s")?;
     w.put("stress", flat9(&p.stress), 9, "Pa")?;
     w.put("pressure", &p.pressure, 1, "Pa")?;
+    let wet = s.meta.wet.is_some();
+    if wet {
+        w.put("liquid", &p.liquid, 1, "m^3")?;
+    }
     w.put("rank", &vec![rank; p.id.len()], 1, "1")?;
 
     let c = &s.contacts;
@@ -291,6 +350,10 @@ fn write_groups(
     w.put("ft", flat3(&c.ft), 3, "N")?;
     w.put("gap", &c.gap, 1, "m")?;
     w.put("history", flat3(&c.history), 3, "m")?;
+    if wet {
+        w.put("volume", &c.volume, 1, "m^3")?;
+        w.put("bonded", &c.bonded, 1, "1")?;
+    }
     w.put("rank", &vec![rank; c.i.len()], 1, "1")?;
     Ok(())
 }
@@ -470,7 +533,34 @@ pub fn read_state(path: &Path) -> Result<State, IoError> {
             .and_then(|a| a.read_scalar::<u8>())
             .map_err(e)?
             != 0,
+        wet: None,
     };
+    let mut meta = meta;
+    let wet = file
+        .attr("cohesion")
+        .and_then(|a| a.read_scalar::<u8>())
+        .unwrap_or(0)
+        != 0;
+    if wet {
+        let f = |n: &str| -> Result<f64, IoError> {
+            file.attr(n)
+                .and_then(|a| a.read_scalar::<f64>())
+                .map_err(|x| err(path, format!("attribute {n} (a wet file has it): {x}")))
+        };
+        meta.wet = Some(WetMeta {
+            kappa: f("kappa")?,
+            f0: f("f0")?,
+            p0: f("p0")?,
+            liquid_volume: f("liquid_volume")?,
+            liquid_bridges: f("liquid_bridges")?,
+            liquid_held: f("liquid_held")?,
+            distributed: file
+                .attr("liquid_distributed")
+                .and_then(|a| a.read_scalar::<u8>())
+                .map_err(e)?
+                != 0,
+        });
+    }
     let g = file.group("particles").map_err(e)?;
     let rd = |g: &Group, n: &str| -> Result<Vec<f64>, IoError> {
         g.dataset(n)
@@ -494,6 +584,7 @@ pub fn read_state(path: &Path) -> Result<State, IoError> {
             .map(|c| c.try_into().unwrap())
             .collect(),
         pressure: rd(&g, "pressure")?,
+        liquid: if wet { rd(&g, "liquid")? } else { Vec::new() },
     };
     let particle_rank = g
         .dataset("rank")
@@ -509,6 +600,14 @@ pub fn read_state(path: &Path) -> Result<State, IoError> {
         ft: chunks3(rd(&g, "ft")?),
         gap: rd(&g, "gap")?,
         history: chunks3(rd(&g, "history")?),
+        volume: if wet { rd(&g, "volume")? } else { Vec::new() },
+        bonded: if wet {
+            g.dataset("bonded")
+                .and_then(|d| d.read_raw::<u8>())
+                .map_err(|x| err(path, format!("dataset bonded: {x}")))?
+        } else {
+            Vec::new()
+        },
     };
     let n = particles.id.len();
     if [
@@ -555,6 +654,7 @@ mod tests {
             box_hi: [1.0, 2.0, 3.0],
             periodic: [true, false, true],
             converged: true,
+            wet: None,
         };
         s.particles = ParticleRows {
             id: vec![3, 1],
@@ -565,6 +665,7 @@ mod tests {
             angular_velocity: vec![[0.0; 3], [1.0; 3]],
             stress: vec![[1.0; 9], [2.0; 9]],
             pressure: vec![1.0, 2.0],
+            liquid: Vec::new(),
         };
         s.contacts = ContactRows {
             i: vec![1],
@@ -575,6 +676,8 @@ mod tests {
             ft: vec![[0.0, 0.1, 0.0]],
             gap: vec![-1e-6],
             history: vec![[0.0; 3]],
+            volume: Vec::new(),
+            bonded: Vec::new(),
         };
         write_state(&path, &s, Driver::Serial).unwrap();
         assert!(!partial_name(&path).exists());
@@ -588,5 +691,21 @@ mod tests {
         e.contacts = ContactRows::default();
         write_state(&path, &e, Driver::Serial).unwrap();
         assert_eq!(read_state(&path).unwrap().contacts, ContactRows::default());
+        // a wet file carries the liquid
+        let mut w = s.clone();
+        w.meta.wet = Some(WetMeta {
+            kappa: 0.45,
+            f0: 4.5e-4,
+            p0: 200.0,
+            liquid_volume: 1e-7,
+            liquid_bridges: 0.9e-7,
+            liquid_held: 0.1e-7,
+            distributed: true,
+        });
+        w.particles.liquid = vec![0.0, 1e-12];
+        w.contacts.volume = vec![2e-12];
+        w.contacts.bonded = vec![1];
+        write_state(&path, &w, Driver::Serial).unwrap();
+        assert_eq!(read_state(&path).unwrap(), State { particle_rank: vec![0, 0], ..w });
     }
 }

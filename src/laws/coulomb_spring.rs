@@ -54,9 +54,6 @@ impl TangentialLaw for CoulombSpring {
     fn history_vector(h: &V3) -> V3 {
         *h
     }
-    fn history_from(v: V3) -> V3 {
-        v
-    }
     fn with_mu(&self, mu: f64) -> Self {
         Self { mu, ..*self }
     }

@@ -1,7 +1,7 @@
 //! The generic contact kernel: one sphere–sphere or sphere–wall contact, generic over the
 //! law slots so that a disabled slot compiles to nothing (design.md).
 
-use crate::laws::{NormalLaw, TangentialLaw};
+use crate::laws::{CohesionLaw, NormalLaw, PairHist, TangentialLaw};
 use crate::particles::V3;
 
 /// Output of one contact: the force on `a` and `n × ft` (torques are `R_a` and `R_b`
@@ -12,7 +12,7 @@ pub struct ContactOut {
     pub force: V3,
     /// n × ft.
     pub ntf: V3,
-    /// Compressive normal force, N.
+    /// Normal force, N: compressive positive (tensile negative with cohesion).
     pub fnormal: f64,
 }
 
@@ -47,6 +47,56 @@ pub fn contact<N: NormalLaw, T: TangentialLaw>(
             force: -(n * fnormal),
             ntf: V3::zeros(),
             fnormal,
+        }
+    }
+}
+
+/// Evaluates an interacting pair with a cohesion slot: in contact (`overlap > 0`) the bond
+/// forms and `fn = fn_r − f_c` (repulsion minus the attraction), with friction capped by
+/// `μ fn_r`, the repulsive part (physics.md §1 and §3); across a gap only the bond acts,
+/// `fn = −f_c`, and the tangential spring is reset (no contact, no friction).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn bonded_contact<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    normal: &N,
+    tangential: &T,
+    cohesion: &C,
+    hist: &mut PairHist<T::History, C::History>,
+    n: V3,
+    overlap: f64,
+    vrel: V3,
+    meff: f64,
+    dt: f64,
+    radii: (f64, f64),
+) -> ContactOut {
+    if overlap > 0.0 {
+        cohesion.bond(&mut hist.c);
+        let fc = cohesion.force(&hist.c, -overlap, radii.0, radii.1);
+        let vn = vrel.dot(&n);
+        let fr = normal.force(overlap, vn, meff);
+        let fnormal = fr - fc;
+        if T::ACTIVE {
+            let vt = vrel - n * vn;
+            let ft = tangential.force(&mut hist.t, &n, &vt, fr, meff, dt);
+            ContactOut {
+                force: ft - n * fnormal,
+                ntf: n.cross(&ft),
+                fnormal,
+            }
+        } else {
+            ContactOut {
+                force: -(n * fnormal),
+                ntf: V3::zeros(),
+                fnormal,
+            }
+        }
+    } else {
+        hist.t = T::History::default();
+        let fc = cohesion.force(&hist.c, -overlap, radii.0, radii.1);
+        ContactOut {
+            force: n * fc,
+            ntf: V3::zeros(),
+            fnormal: -fc,
         }
     }
 }

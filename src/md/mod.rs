@@ -10,6 +10,7 @@
 //! 6. [`Md::wall_reduce`]: exact global wall forces, servo update.
 
 pub mod kernel;
+pub mod liquid;
 
 use std::time::{Duration, Instant};
 
@@ -19,7 +20,7 @@ use crate::domain::decomp::{self, Decomp};
 use crate::domain::halo::{self, Halo};
 use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
-use crate::laws::{NormalLaw, TangentialLaw};
+use crate::laws::{CohesionLaw, NormalLaw, Off, PairHist, TangentialLaw};
 use crate::neighbor::{self, CellGrid, Gather, PairList, PairOut, WallList, AS_B};
 use crate::particles::{Particles, V3};
 use crate::walls::Walls;
@@ -196,9 +197,34 @@ pub struct Stats {
     pub wall_pressure: f64,
     /// Mean stress Σ V_i p_i / V from the contact virial, wall contacts included, Pa.
     pub virial_pressure: f64,
+    /// Bonds (interacting pairs: contacts and liquid bridges) with a compressive normal
+    /// force (cohesion on; 0 otherwise).
+    pub bonds_compressive: u64,
+    /// Bonds with a tensile (or zero) normal force.
+    pub bonds_tensile: u64,
+    /// Liquid on the pairs (bridges, and broken bridges not yet collected), quanta.
+    pub liquid_bridges: u64,
+    /// Liquid held by the particles (not in a bridge), quanta.
+    pub liquid_held: u64,
+    /// Volume of a quantum, m³.
+    pub quantum: f64,
 }
 
 impl Stats {
+    /// Bond coordination (compressive, tensile): bonds per particle, 2 N_b / N each.
+    pub fn bond_coordination(&self) -> (f64, f64) {
+        let n = self.n.max(1) as f64;
+        (
+            2.0 * self.bonds_compressive as f64 / n,
+            2.0 * self.bonds_tensile as f64 / n,
+        )
+    }
+
+    /// Total liquid (bridges plus held), m³.
+    pub fn liquid_volume(&self) -> f64 {
+        (self.liquid_bridges + self.liquid_held) as f64 * self.quantum
+    }
+
     /// Translational kinetic over elastic energy (infinite with no stored energy). Rotation
     /// is left out: a rattler spinning without contacts keeps its energy forever (no rolling
     /// resistance), yet does not disturb the statics.
@@ -213,9 +239,13 @@ impl Stats {
     }
 }
 
-/// The MD system: state plus scratch memory.
+/// The history of a pair: tangential spring and liquid bridge (each `()` when its slot is off).
+pub type PairHistory<T, C> =
+    PairHist<<T as TangentialLaw>::History, <C as CohesionLaw>::History>;
+
+/// The MD system: state plus scratch memory. `C` is the cohesion slot ([`Off`]: dry).
 #[derive(Debug, Clone)]
-pub struct Md<N: NormalLaw, T: TangentialLaw> {
+pub struct Md<N: NormalLaw, T: TangentialLaw, C: CohesionLaw = Off> {
     /// Particles.
     pub p: Particles,
     /// Box.
@@ -228,6 +258,10 @@ pub struct Md<N: NormalLaw, T: TangentialLaw> {
     pub tangential: T,
     /// Tangential law of wall contacts (its own friction coefficient).
     pub wall_tangential: T,
+    /// Cohesion law of pairs (walls are dry).
+    pub cohesion: C,
+    /// Liquid bookkeeping (cohesion on).
+    pub liquid: liquid::Liquid,
     /// Gravity, m/s² (None: off).
     pub gravity: Option<V3>,
     /// Time step, s.
@@ -239,7 +273,7 @@ pub struct Md<N: NormalLaw, T: TangentialLaw> {
     /// Simulated time, s.
     pub time: f64,
     /// Pair list.
-    pub pairs: PairList<T::History>,
+    pub pairs: PairList<PairHistory<T, C>>,
     /// Wall list.
     pub wl: WallList<T::History>,
     /// Gather lists.
@@ -270,13 +304,13 @@ pub struct Md<N: NormalLaw, T: TangentialLaw> {
     vm: Vec<Vm>,
     x_build: Vec<V3>,
     wall_disp: f64,
-    old_pairs: Vec<((u64, u64), T::History)>,
+    old_pairs: Vec<((u64, u64), PairHistory<T, C>)>,
     old_walls: Vec<((u64, u64), T::History)>,
     wall_acc: Vec<ExactSum>,
 }
 
-impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
-    /// A system ready to step (forces of the initial state computed).
+impl<N: NormalLaw, T: TangentialLaw> Md<N, T, Off> {
+    /// A dry system (call [`Md::setup`] before stepping).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         p: Particles,
@@ -288,6 +322,24 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         dt: f64,
         skin: f64,
     ) -> Self {
+        Md::with_cohesion(p, sbox, walls, normal, tangential, Off, gravity, dt, skin)
+    }
+}
+
+impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
+    /// A system with a cohesion law (call [`Md::setup`] before stepping).
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_cohesion(
+        p: Particles,
+        sbox: SimBox,
+        walls: Walls,
+        normal: N,
+        tangential: T,
+        cohesion: C,
+        gravity: Option<V3>,
+        dt: f64,
+        skin: f64,
+    ) -> Self {
         Self {
             p,
             sbox,
@@ -295,6 +347,8 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             normal,
             tangential,
             wall_tangential: tangential,
+            cohesion,
+            liquid: liquid::Liquid::default(),
             gravity,
             dt,
             skin,
@@ -325,6 +379,11 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             old_walls: Vec::new(),
             wall_acc: vec![ExactSum::new(); 6],
         }
+    }
+
+    /// Largest particle radius of all ranks, m (known after [`Md::setup`]).
+    pub fn rmax(&self) -> f64 {
+        self.rmax
     }
 
     /// Number of particles this rank owns (they come first; ghosts follow).
@@ -501,7 +560,12 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 _ => StepError::Remote,
             });
         }
-        let cutoff = 2.0 * self.rmax + self.skin;
+        if C::ACTIVE {
+            self.liquid_pass(comm);
+        }
+        // a bond acts up to its rupture distance: the pair list and the halo reach that far
+        let reach = if C::ACTIVE { self.liquid.reach } else { 0.0 };
+        let cutoff = 2.0 * self.rmax + self.skin + reach;
         neighbor::check_periodic_box(&self.sbox, cutoff).map_err(|e| StepError::Grid(e.0))?;
         let n_own = self.halo.n_own;
         // Save the live histories by id.
@@ -517,7 +581,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
                 }
             }
             let h = self.pairs.hist[k];
-            if h != T::History::default() {
+            if h != PairHistory::<T, C>::default() {
                 self.old_pairs.push(((self.p.id[a], self.p.id[b]), h));
             }
         }
@@ -584,8 +648,6 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             &dest,
             &mut self.old_pairs,
             &mut self.old_walls,
-            T::history_vector,
-            T::history_from,
             comm,
         ) as u64;
         let span = [0, 1, 2].map(|k| self.decomp.domains[me].spans(k, &self.sbox.periodic));
@@ -624,7 +686,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             &self.p,
             &self.frame_g,
             &self.sbox,
-            self.skin,
+            self.skin + reach,
             n_own,
             &mut self.pairs,
         );
@@ -688,6 +750,7 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         let ctx = PairCtx {
             normal: self.normal,
             tang: self.tangential,
+            coh: self.cohesion,
             dt: self.dt,
             xr: &self.xr,
             vm: &self.vm,
@@ -872,19 +935,33 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             let r = self.p.radius[i];
             acc[4].add(4.0 / 3.0 * std::f64::consts::PI * r * r * r);
         }
-        let mut counts = [n_own as u64, 0, 0];
+        // n, contacts, wall contacts, compressive bonds, tensile bonds, liquid on pairs, held
+        let mut counts = [n_own as u64, 0, 0, 0, 0, 0, 0];
+        if C::ACTIVE {
+            counts[6] = self.p.film[..n_own].iter().sum();
+        }
         for k in 0..self.pairs.a.len() {
             // a pair is counted by the owner of its lower-id particle
             if self.pairs.a[k] as usize >= n_own {
                 continue;
             }
             let (n, r, gap) = self.pair_geometry(k);
-            if gap >= 0.0 {
+            if C::ACTIVE {
+                counts[5] += C::quanta(&self.pairs.hist[k].c);
+                // every interacting pair is a bond: a contact or a bridge across a gap
+                if !self.pairs.touch[k] {
+                    continue;
+                }
+                let f = self.pairs.out[k].f;
+                counts[if -f.dot(&n) > 0.0 { 3 } else { 4 }] += 1;
+            } else if gap >= 0.0 {
                 continue;
             }
-            counts[1] += 1;
-            acc[1].add(self.normal.energy(-gap));
-            acc[1].add(self.tangential.energy(&self.pairs.hist[k]));
+            if gap < 0.0 {
+                counts[1] += 1;
+                acc[1].add(self.normal.energy(-gap));
+                acc[1].add(self.tangential.energy(&self.pairs.hist[k].t));
+            }
             let f = self.pairs.out[k].f;
             acc[3].add(f.norm());
             // force on b is −f, branch vector a → b is r n: σ += (−f) ⊗ (r n)
@@ -916,7 +993,11 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
         comm.sum_u64(&mut counts);
         self.timers.reduce += t.elapsed();
         let n = counts[0].max(1) as f64;
-        let nc = counts[1] + counts[2];
+        let nc = if C::ACTIVE {
+            counts[3] + counts[4] + counts[2]
+        } else {
+            counts[1] + counts[2]
+        };
         let mean_f = acc[2].value() / n;
         let mean_c = if nc > 0 {
             acc[3].value() / nc as f64
@@ -941,14 +1022,20 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T> {
             solid_fraction: acc[4].value() / vol,
             wall_pressure: self.walls.mean_stress(&self.sbox),
             virial_pressure: virial,
+            bonds_compressive: counts[3],
+            bonds_tensile: counts[4],
+            liquid_bridges: counts[5],
+            liquid_held: counts[6],
+            quantum: self.cohesion.quantum(),
         }
     }
 }
 
 /// What the pair pass reads.
-struct PairCtx<'a, N, T> {
+struct PairCtx<'a, N, T, C> {
     normal: N,
     tang: T,
+    coh: C,
     dt: f64,
     xr: &'a [Xr],
     vm: &'a [Vm],
@@ -962,14 +1049,14 @@ struct PairCtx<'a, N, T> {
 /// The pairs whose `a` lies in particles `p0..p1` (their slices of the pair arrays, and the
 /// particles' force and torque slices), split in halves in parallel down to `leaf` particles.
 #[allow(clippy::too_many_arguments)]
-fn pair_range<N: NormalLaw, T: TangentialLaw>(
-    ctx: &PairCtx<N, T>,
+fn pair_range<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    ctx: &PairCtx<N, T, C>,
     p0: usize,
     p1: usize,
     f: &mut [V3],
     t: &mut [V3],
     out: &mut [PairOut],
-    hist: &mut [T::History],
+    hist: &mut [PairHistory<T, C>],
     touch: &mut [bool],
     leaf: usize,
 ) {
@@ -1003,7 +1090,12 @@ fn pair_range<N: NormalLaw, T: TangentialLaw>(
             prefetch(xr, b.get(k + PREFETCH).map(|&j| j as usize));
             let (pa, pb) = (&xr[a[k] as usize], &xr[b[k] as usize]);
             let d = (pb.x - pa.x) + shifts[sid[k] as usize];
-            let rs = pa.r + pb.r;
+            // a bonded pair interacts up to its rupture distance, any other pair in contact
+            let rs = if C::ACTIVE {
+                pa.r + pb.r + C::reach(&hist[q].c)
+            } else {
+                pa.r + pb.r
+            };
             let now = d.norm_squared() < rs * rs;
             idx[nt] = q as u32;
             nt += now as usize;
@@ -1011,7 +1103,8 @@ fn pair_range<N: NormalLaw, T: TangentialLaw>(
                 touch[q] = now;
                 if !now {
                     out[q] = PairOut::default();
-                    hist[q] = T::History::default();
+                    hist[q].t = T::History::default();
+                    C::release(&mut hist[q].c);
                 }
             }
         }
@@ -1037,16 +1130,31 @@ fn pair_range<N: NormalLaw, T: TangentialLaw>(
             let meff = va.m * vb.m / (va.m + vb.m);
             let wsum = va.w * pa.r + vb.w * pb.r;
             let vrel = vb.v - va.v - wsum.cross(&n);
-            let o = kernel::contact(
-                &ctx.normal,
-                &ctx.tang,
-                &mut hist[q],
-                n,
-                rs - r,
-                vrel,
-                meff,
-                ctx.dt,
-            );
+            let o = if C::ACTIVE {
+                kernel::bonded_contact(
+                    &ctx.normal,
+                    &ctx.tang,
+                    &ctx.coh,
+                    &mut hist[q],
+                    n,
+                    rs - r,
+                    vrel,
+                    meff,
+                    ctx.dt,
+                    (pa.r, pb.r),
+                )
+            } else {
+                kernel::contact(
+                    &ctx.normal,
+                    &ctx.tang,
+                    &mut hist[q].t,
+                    n,
+                    rs - r,
+                    vrel,
+                    meff,
+                    ctx.dt,
+                )
+            };
             out[q] = PairOut {
                 f: o.force,
                 ntf: o.ntf,

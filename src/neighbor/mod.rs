@@ -414,11 +414,11 @@ pub fn build_walls<H: Copy + Default>(
 /// Builds the per-particle gather lists: the pairs where the particle is `b`, sorted by
 /// partner id, then its walls. (Its pairs as `a` are summed in the pair pass itself, in the
 /// order of the list: by partner id.)
-pub fn build_gather<H>(
+pub fn build_gather<H, W>(
     p: &Particles,
     n_own: usize,
     pairs: &PairList<H>,
-    walls: &WallList<H>,
+    walls: &WallList<W>,
     out: &mut Gather,
 ) {
     let n = n_own;

@@ -33,6 +33,9 @@ pub struct Particles {
     pub f: Vec<V3>,
     /// Torque of the last step, N·m.
     pub t: Vec<V3>,
+    /// Liquid held by the particle outside any bridge, quanta of the capillary law (0 in a
+    /// dry scene).
+    pub film: Vec<u64>,
 }
 
 impl Particles {
@@ -60,6 +63,7 @@ impl Particles {
         self.w.push(V3::zeros());
         self.f.push(V3::zeros());
         self.t.push(V3::zeros());
+        self.film.push(0);
     }
 
     /// Reorders every array by `perm` (new index k holds old index perm[k]).
@@ -79,6 +83,7 @@ impl Particles {
         apply(&mut self.w, perm);
         apply(&mut self.f, perm);
         apply(&mut self.t, perm);
+        apply(&mut self.film, perm);
     }
 
     /// Keeps the first `n` particles (drops the ghosts that follow the owned ones).
@@ -94,6 +99,7 @@ impl Particles {
         self.w.truncate(n);
         self.f.truncate(n);
         self.t.truncate(n);
+        self.film.truncate(n);
     }
 
     /// Smallest and largest radius (0, 0 when empty).

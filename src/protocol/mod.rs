@@ -7,8 +7,9 @@ use std::time::Instant;
 
 use crate::config::{Scene, Stage, StageKind, WallMode};
 use crate::domain::{wall_id, Comm};
-use crate::io::h5::{ContactRows, Meta, ParticleRows, State};
-use crate::laws::{NormalLaw, TangentialLaw};
+use crate::exact::ExactSum;
+use crate::io::h5::{ContactRows, Meta, ParticleRows, State, WetMeta};
+use crate::laws::{CohesionLaw, NormalLaw, TangentialLaw};
 use crate::md::{Md, Stats, StepError};
 
 /// Writes a state file (collective); given by the application so that the protocol does
@@ -68,8 +69,12 @@ impl std::fmt::Display for RunError {
 /// The log's column header.
 pub const HEADER: &str = "      step         time    solid_frac     p_wall(Pa)      z       ke(J)  ke_tr/elastic   unbalanced   Mpart-steps/s  imbalance";
 
-fn log_row(md_step: u64, time: f64, s: &Stats, rate: f64, imbalance: f64) -> String {
-    format!(
+/// The extra columns of a wet scene: bond coordination, compressive and tensile bonds
+/// apart, and the total liquid (bridges plus held).
+pub const WET_HEADER: &str = "  z_comp  z_tens      liquid(m3)";
+
+fn log_row(md_step: u64, time: f64, s: &Stats, rate: f64, imbalance: f64, wet: bool) -> String {
+    let mut row = format!(
         "{md_step:>10} {time:>12.6e} {:>13.6} {:>14.6e} {:>6.3} {:>11.4e} {:>13.4e} {:>12.4e} {:>15.3} {imbalance:>10.3}",
         s.solid_fraction,
         s.wall_pressure,
@@ -78,18 +83,64 @@ fn log_row(md_step: u64, time: f64, s: &Stats, rate: f64, imbalance: f64) -> Str
         s.ke_ratio(),
         s.unbalanced,
         rate / 1e6
-    )
+    );
+    if wet {
+        let (zc, zt) = s.bond_coordination();
+        row.push_str(&format!(" {zc:>7.3} {zt:>7.3} {:>15.9e}", s.liquid_volume()));
+    }
+    row
+}
+
+/// Reference quantities of a wet scene: (f0 = κ R_max, p0 = f0 / <d>²).
+pub fn wet_references<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &Md<N, T, C>,
+    mean_d: f64,
+) -> (f64, f64) {
+    let f0 = md.cohesion.kappa() * md.rmax();
+    (f0, f0 / (mean_d * mean_d))
+}
+
+/// The mean diameter of all particles (collective).
+pub fn mean_diameter<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &Md<N, T, C>,
+    comm: &dyn Comm,
+) -> f64 {
+    let n = md.n_own();
+    let mut acc = [ExactSum::new()];
+    for &r in &md.p.radius[..n] {
+        acc[0].add(2.0 * r);
+    }
+    comm.sum_exact(&mut acc);
+    let mut c = [n as u64];
+    comm.sum_u64(&mut c);
+    acc[0].value() / c[0].max(1) as f64
+}
+
+/// The liquid volume of a wet scene: water content × solid mass / liquid density (collective).
+pub fn liquid_volume<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &Md<N, T, C>,
+    wet: &crate::config::Wet,
+    comm: &dyn Comm,
+) -> f64 {
+    let mut acc = [ExactSum::new()];
+    for &m in &md.p.mass[..md.n_own()] {
+        acc[0].add(m);
+    }
+    comm.sum_exact(&mut acc);
+    wet.water_content * acc[0].value() / wet.density
 }
 
 /// Builds the state-file content of this rank: its owned particles, and the contacts whose
 /// first particle (the lower id) it owns, so that each contact is in one rank's rows.
-pub fn state_of<N: NormalLaw, T: TangentialLaw>(
-    md: &Md<N, T>,
+pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &Md<N, T, C>,
     scene: &Scene,
     stage: &str,
     converged: bool,
-    nu: f64,
+    stats: &Stats,
+    mean_d: f64,
 ) -> State {
+    let nu = stats.solid_fraction;
     use crate::analysis::stress::{add_contact, scale_by_volume, Side};
     let p = &md.p;
     let n_own = md.n_own();
@@ -98,9 +149,15 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
     let mut ghost_rows = ContactRows::default();
     let mut pair_row: Vec<Option<(bool, usize)>> = vec![None; md.pairs.a.len()];
     let mut wall_row: Vec<Option<usize>> = vec![None; md.wl.p.len()];
+    let quantum = md.cohesion.quantum();
     for k in 0..md.pairs.a.len() {
         let (n, _, gap) = md.pair_geometry(k);
-        if gap >= 0.0 {
+        // a contact, or with cohesion any interacting pair (bridges across a gap too)
+        if C::ACTIVE {
+            if !md.pairs.touch[k] {
+                continue;
+            }
+        } else if gap >= 0.0 {
             continue;
         }
         let (a, b) = (md.pairs.a[k] as usize, md.pairs.b[k] as usize);
@@ -117,7 +174,12 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         rows.ft.push(ft.into());
         rows.gap.push(gap);
         rows.history
-            .push(T::history_vector(&md.pairs.hist[k]).into());
+            .push(T::history_vector(&md.pairs.hist[k].t).into());
+        if C::ACTIVE {
+            let h = &md.pairs.hist[k].c;
+            rows.volume.push(C::quanta(h) as f64 * quantum);
+            rows.bonded.push(C::bonded(h) as u8);
+        }
         pair_row[k] = Some((a >= n_own, rows.i.len() - 1));
     }
     for k in 0..md.wl.p.len() {
@@ -143,6 +205,11 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         c.ft.push(ft.into());
         c.gap.push(gap);
         c.history.push(T::history_vector(&md.wl.hist[k]).into());
+        if C::ACTIVE {
+            // walls are dry
+            c.volume.push(0.0);
+            c.bonded.push(0);
+        }
         wall_row[k] = Some(c.i.len() - 1);
     }
     // Each particle sums its contacts in the order of its forces (pairs as the lower id by
@@ -184,7 +251,24 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
         angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
         stress,
         pressure,
+        liquid: if C::ACTIVE {
+            p.film[..n_own].iter().map(|&q| q as f64 * quantum).collect()
+        } else {
+            Vec::new()
+        },
     };
+    let wet = C::ACTIVE.then(|| {
+        let (f0, p0) = wet_references(md, mean_d);
+        WetMeta {
+            kappa: md.cohesion.kappa(),
+            f0,
+            p0,
+            liquid_volume: md.liquid.volume,
+            liquid_bridges: stats.liquid_bridges as f64 * quantum,
+            liquid_held: stats.liquid_held as f64 * quantum,
+            distributed: md.cohesion.started(),
+        }
+    });
     State {
         meta: Meta {
             version: env!("CARGO_PKG_VERSION").to_string(),
@@ -198,6 +282,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
             box_hi: md.sbox.hi.into(),
             periodic: md.sbox.periodic,
             converged,
+            wet,
         },
         particles,
         contacts: c,
@@ -206,8 +291,8 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw>(
 }
 
 /// Runs every stage of the scene on `md`, writing state files into `out_dir`.
-pub fn run<N: NormalLaw, T: TangentialLaw>(
-    md: &mut Md<N, T>,
+pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &mut Md<N, T, C>,
     scene: &Scene,
     comm: &dyn Comm,
     out_dir: &Path,
@@ -219,29 +304,64 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
     let mut all_converged = true;
     let mut good = md.clone();
     let kn = md.normal.stiffness();
+    let mean_d = mean_diameter(md, comm);
+    let wet = C::ACTIVE;
+    if wet && !scene.stages.iter().any(|s| s.kind == StageKind::Wet) {
+        // a wet scene without a "wet" stage is wet from the start
+        wet_now(md, scene, comm, log, mean_d)?;
+        good.clone_from(md);
+    }
+    let header = if wet {
+        format!("{HEADER}{WET_HEADER}")
+    } else {
+        HEADER.to_string()
+    };
     for (si, stage) in scene.stages.iter().enumerate() {
         let t0 = Instant::now();
+        let mut held = |walls: &WallMode, pressure: &Option<f64>| {
+            if let Some(p) = pressure {
+                last_pressure = Some(*p);
+            }
+            if *walls == WallMode::Servo {
+                last_pressure
+            } else {
+                None
+            }
+        };
         let (target, equilibrium) = match &stage.kind {
             StageKind::Compaction { pressure, .. } => {
                 last_pressure = Some(*pressure);
                 (Some(*pressure), true)
             }
-            StageKind::Relaxation { walls } => (
-                if *walls == WallMode::Servo {
-                    last_pressure
-                } else {
-                    None
-                },
-                true,
-            ),
-            StageKind::Run { walls, .. } => (
-                if *walls == WallMode::Servo {
-                    last_pressure
-                } else {
-                    None
-                },
-                false,
-            ),
+            StageKind::Relaxation { walls, pressure } => (held(walls, pressure), true),
+            StageKind::Run {
+                walls, pressure, ..
+            } => (held(walls, pressure), false),
+            StageKind::Wet => {
+                log.line(&format!("# stage {} \"{}\": {}", si + 1, stage.name, describe(stage)));
+                wet_now(md, scene, comm, log, mean_d)?;
+                good.clone_from(md);
+                if scene.output.save_stages {
+                    save(
+                        md,
+                        scene,
+                        comm,
+                        &out_dir.join(format!("stage-{}.h5", si + 1)),
+                        &stage.name,
+                        all_converged,
+                        write,
+                        mean_d,
+                    )?;
+                }
+                reports.push(StageReport {
+                    name: stage.name.clone(),
+                    steps: 0,
+                    converged: true,
+                    seconds: t0.elapsed().as_secs_f64(),
+                    stats: md.stats(comm),
+                });
+                continue;
+            }
         };
         md.walls.target = target;
         md.walls.update_servo(&md.sbox, kn, md.dt);
@@ -251,13 +371,13 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
             stage.name,
             describe(stage)
         ));
-        log.line(HEADER);
+        log.line(&header);
         let start = md.step;
         let mut converged = !equilibrium;
         let mut last_stats = md.stats(comm);
         let mut t_rate = Instant::now();
         let mut rate_steps = 0u64;
-        log.line(&log_row(md.step, md.time, &last_stats, 0.0, md.imbalance));
+        log.line(&log_row(md.step, md.time, &last_stats, 0.0, md.imbalance, wet));
         loop {
             let done = md.step - start;
             match &stage.kind {
@@ -267,13 +387,14 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
             }
             if let Err(e) = md.step(comm) {
                 let file = out_dir.join("last_good.h5");
-                let nu = good.stats(comm).solid_fraction;
+                let gs = good.stats(comm);
                 let st = state_of(
                     &good,
                     scene,
                     &format!("last good state before: {e}"),
                     false,
-                    nu,
+                    &gs,
+                    mean_d,
                 );
                 let saved = write(&file, &st).ok().map(|_| file.display().to_string());
                 return Err(RunError::Step(e, saved));
@@ -299,7 +420,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
                 } else {
                     0.0
                 };
-                log.line(&log_row(md.step, md.time, &last_stats, rate, md.imbalance));
+                log.line(&log_row(md.step, md.time, &last_stats, rate, md.imbalance, wet));
                 t_rate = Instant::now();
                 rate_steps = 0;
                 good.clone_from(md);
@@ -313,6 +434,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
                     &stage.name,
                     all_converged && converged,
                     write,
+                    mean_d,
                 )?;
             }
             if finished {
@@ -360,7 +482,21 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
                 &stage.name,
                 all_converged,
                 write,
+                mean_d,
             )?;
+        }
+        if wet {
+            let (zc, zt) = stats.bond_coordination();
+            log.line(&format!(
+                "# stage {} \"{}\": bonds per particle {:.4} compressive + {:.4} tensile = {:.4}; liquid {:.12e} m3, of which held by particles {:.3e} m3",
+                si + 1,
+                stage.name,
+                zc,
+                zt,
+                zc + zt,
+                stats.liquid_volume(),
+                stats.liquid_held as f64 * stats.quantum
+            ));
         }
         reports.push(StageReport {
             name: stage.name.clone(),
@@ -383,28 +519,69 @@ pub fn run<N: NormalLaw, T: TangentialLaw>(
         &last,
         all_converged,
         write,
+        mean_d,
     )?;
     Ok(reports)
 }
 
-fn save<N: NormalLaw, T: TangentialLaw>(
-    md: &mut Md<N, T>,
+/// Distributes the liquid now and logs how (collective).
+fn wet_now<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &mut Md<N, T, C>,
+    scene: &Scene,
+    comm: &dyn Comm,
+    log: &mut Log,
+    mean_d: f64,
+) -> Result<(), RunError> {
+    let Some(w) = &scene.cohesion else {
+        return Ok(());
+    };
+    let volume = liquid_volume(md, w, comm);
+    let d = md
+        .distribute_liquid(volume, comm)
+        .map_err(|e| RunError::Step(e, None))?;
+    let (f0, p0) = wet_references(md, mean_d);
+    log.line(&format!(
+        "# liquid: {volume:.12e} m3 (water content {}, liquid density {} kg/m3) over {} bridges ({} across a gap), in proportion to the reduced diameter; fixed point of the eligible set in {} bisection iterations, residual {:.3e}; largest rupture distance {:.4e} m; {} quanta held by particles (rounding)",
+        w.water_content,
+        w.density,
+        d.bridges,
+        d.across_gaps,
+        d.iterations,
+        d.residual,
+        d.reach,
+        d.held
+    ));
+    log.line(&format!(
+        "# capillary law: kappa = {:.6e} N/m, f0 = kappa R_max = {f0:.6e} N, p0 = f0/<d>^2 = {p0:.6e} Pa",
+        md.cohesion.kappa()
+    ));
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn save<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &mut Md<N, T, C>,
     scene: &Scene,
     comm: &dyn Comm,
     path: &Path,
     stage: &str,
     converged: bool,
     write: &WriteFn,
+    mean_d: f64,
 ) -> Result<(), RunError> {
     let t = Instant::now();
-    let nu = md.stats(comm).solid_fraction;
-    let st = state_of(md, scene, stage, converged, nu);
+    let stats = md.stats(comm);
+    let st = state_of(md, scene, stage, converged, &stats, mean_d);
     let r = write(path, &st).map_err(RunError::Io);
     md.timers.output += t.elapsed();
     r
 }
 
-fn criteria_hold<N: NormalLaw, T: TangentialLaw>(stage: &Stage, s: &Stats, md: &Md<N, T>) -> bool {
+fn criteria_hold<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    stage: &Stage,
+    s: &Stats,
+    md: &Md<N, T, C>,
+) -> bool {
     let base = s.unbalanced <= stage.max_unbalanced
         && s.ke_ratio() <= stage.max_ke_ratio
         && stage
@@ -433,10 +610,22 @@ fn describe_kind(stage: &Stage) -> String {
             "compaction at {pressure} Pa by the servo walls (every non-periodic axis) until every wall is within {tolerance} of it, unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
             stage.max_unbalanced, stage.max_ke_ratio, stage.max_steps
         ),
-        StageKind::Relaxation { walls } => format!(
-            "relaxation, walls {:?}, until unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
-            walls, stage.max_unbalanced, stage.max_ke_ratio, stage.max_steps
+        StageKind::Relaxation { walls, pressure } => format!(
+            "relaxation, walls {:?}{}, until unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
+            walls,
+            pressure.map(|p| format!(" at {p} Pa")).unwrap_or_default(),
+            stage.max_unbalanced,
+            stage.max_ke_ratio,
+            stage.max_steps
         ),
-        StageKind::Run { steps, walls } => format!("{steps} steps, walls {walls:?}"),
+        StageKind::Run {
+            steps,
+            walls,
+            pressure,
+        } => format!(
+            "{steps} steps, walls {walls:?}{}",
+            pressure.map(|p| format!(" at {p} Pa")).unwrap_or_default()
+        ),
+        StageKind::Wet => "the liquid is distributed over the pairs; bonds form from now on".into(),
     }
 }

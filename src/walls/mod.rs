@@ -11,6 +11,9 @@
 //!   (g ≈ dt/tc keeps the correction slower than a wave crossing the sample);
 //! - `max_speed`; a wall that touches nothing and must move inward goes at `max_speed`.
 //!
+//! A zero target (the confinement removed, e.g. sample S6) takes the wall's own stress as the
+//! pressure of the strain-rate limit: the wall backs off until nothing pushes it.
+//!
 //! `F` is an exact global sum, so the walls move by the same bits on any number of ranks.
 
 use crate::domain::SimBox;
@@ -123,8 +126,17 @@ impl Walls {
             let speed = if self.contacts[w] == 0 && e > 0.0 {
                 self.max_speed
             } else {
-                let strain =
-                    self.rate_scale * p.sqrt() * 0.5 * sbox.len()[w / 2] * (e / pa).abs().min(1.0);
+                // at a zero target (confinement removed) the wall's own stress sets the rate
+                let p_rate = if p > 0.0 {
+                    p
+                } else {
+                    self.force[w].abs() / Self::area(sbox, w)
+                };
+                let strain = self.rate_scale
+                    * p_rate.sqrt()
+                    * 0.5
+                    * sbox.len()[w / 2]
+                    * (e / pa).abs().min(1.0);
                 let newton = self.gain * e.abs() / (kn * self.contacts[w].max(1) as f64 * dt);
                 strain.min(newton).min(self.max_speed)
             };
