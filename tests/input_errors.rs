@@ -335,13 +335,73 @@ fn method_cd_not_available() {
 }
 
 #[test]
-fn cohesion_not_available() {
+fn liquid_table_in_a_dry_scene() {
     refused(
-        "cohesion_on.in",
+        "liquid_without_cohesion.in",
         Expect {
-            line: Some(18),
-            key: Some("effects.cohesion"),
-            says: &["capillary cohesion is not available", "allowed: false"],
+            line: Some(17),
+            key: Some("liquid"),
+            says: &["needs effects.cohesion = true", "allowed: remove it"],
+        },
+    );
+}
+
+#[test]
+fn contact_angle_of_95_degrees() {
+    refused(
+        "contact_angle_high.in",
+        Expect {
+            line: Some(21),
+            key: Some("liquid.contact_angle"),
+            says: &["in degrees in [0, 90)", "got 95"],
+        },
+    );
+}
+
+#[test]
+fn negative_water_content() {
+    refused(
+        "water_content_negative.in",
+        Expect {
+            line: Some(21),
+            key: Some("liquid.water_content"),
+            says: &["-0.01", "allowed: [0, 0.1]"],
+        },
+    );
+}
+
+#[test]
+fn wet_stage_in_a_dry_scene() {
+    refused(
+        "wet_stage_dry_scene.in",
+        Expect {
+            line: Some(22),
+            key: Some("stage[1].kind"),
+            says: &["\"wet\"", "needs effects.cohesion = true"],
+        },
+    );
+}
+
+#[test]
+fn two_wet_stages() {
+    refused(
+        "two_wet_stages.in",
+        Expect {
+            line: Some(28),
+            key: Some("stage[2].kind"),
+            says: &["only one \"wet\" stage is allowed"],
+        },
+    );
+}
+
+#[test]
+fn relaxation_pressure_with_fixed_walls() {
+    refused(
+        "relaxation_pressure_fixed_walls.in",
+        Expect {
+            line: Some(19),
+            key: Some("stage[0].pressure"),
+            says: &["it needs walls = \"servo\""],
         },
     );
 }

@@ -830,11 +830,11 @@ fn wet(c: &Checker, on: bool, l: Option<&schema::LiquidIn>) -> Result<Option<Wet
     }
     let d = schema::LiquidIn::default();
     let l = l.unwrap_or(&d);
-    let water_content = c.non_negative("liquid.water_content", l.water_content.unwrap_or(0.007))?;
-    if water_content > 0.1 {
+    let water_content = l.water_content.unwrap_or(0.007);
+    if !(water_content.is_finite() && (0.0..=0.1).contains(&water_content)) {
         return Err(c.err(
             "liquid.water_content",
-            format!("{water_content} is beyond the pendular state the bridge model describes; allowed: [0, 0.1] (the paper uses 0.007)"),
+            format!("{water_content} is not a gravimetric water content of the pendular state the bridge model describes; allowed: [0, 0.1] (the paper uses 0.007)"),
         ));
     }
     let density = c.positive("liquid.density", l.density.unwrap_or(1000.0))?;

@@ -62,6 +62,10 @@ impl NormalLaw for LinearDashpot {
             f
         }
     }
+    #[inline(always)]
+    fn damping_force(&self, vn: f64, meff: f64) -> f64 {
+        -self.damping(meff) * vn
+    }
     fn energy(&self, overlap: f64) -> f64 {
         0.5 * self.kn * overlap * overlap
     }

@@ -52,6 +52,8 @@ pub trait NormalLaw: Copy + Send + Sync + 'static {
     fn force(&self, overlap: f64, vn: f64, meff: f64) -> f64;
     /// Elastic energy stored at `overlap`.
     fn energy(&self, overlap: f64) -> f64;
+    /// The viscous part alone, for a bond across a gap (no overlap): `−c(m*) vn`.
+    fn damping_force(&self, vn: f64, meff: f64) -> f64;
     /// Normal stiffness (for the wall servo).
     fn stiffness(&self) -> f64;
 }

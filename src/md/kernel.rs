@@ -53,8 +53,13 @@ pub fn contact<N: NormalLaw, T: TangentialLaw>(
 
 /// Evaluates an interacting pair with a cohesion slot: in contact (`overlap > 0`) the bond
 /// forms and `fn = fn_r − f_c` (repulsion minus the attraction), with friction capped by
-/// `μ fn_r`, the repulsive part (physics.md §1 and §3); across a gap only the bond acts,
-/// `fn = −f_c`, and the tangential spring is reset (no contact, no friction).
+/// `μ fn_r`, the repulsive part (physics.md §1 and §3); across a gap the bond acts,
+/// `fn = −f_c − c vn`, and the tangential spring is reset (no contact, no friction).
+///
+/// The normal dashpot `−c vn` of the contact law also acts on a bond across a gap (a viscous
+/// bridge): without it a particle held by bridges alone would oscillate in its capillary well
+/// for ever and a wet packing at zero confinement could not come to rest. It vanishes at
+/// rest, so the static forces are the law's.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn bonded_contact<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
@@ -93,10 +98,12 @@ pub fn bonded_contact<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     } else {
         hist.t = T::History::default();
         let fc = cohesion.force(&hist.c, -overlap, radii.0, radii.1);
+        // the normal dashpot acts through the liquid too (see the doc comment)
+        let fnormal = normal.damping_force(vrel.dot(&n), meff) - fc;
         ContactOut {
-            force: n * fc,
+            force: -(n * fnormal),
             ntf: V3::zeros(),
-            fnormal: -fc,
+            fnormal,
         }
     }
 }

@@ -200,7 +200,7 @@ pub struct Stats {
     /// Bonds (interacting pairs: contacts and liquid bridges) with a compressive normal
     /// force (cohesion on; 0 otherwise).
     pub bonds_compressive: u64,
-    /// Bonds with a tensile (or zero) normal force.
+    /// Bonds with a tensile normal force.
     pub bonds_tensile: u64,
     /// Liquid on the pairs (bridges, and broken bridges not yet collected), quanta.
     pub liquid_bridges: u64,
@@ -952,8 +952,13 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 if !self.pairs.touch[k] {
                     continue;
                 }
-                let f = self.pairs.out[k].f;
-                counts[if -f.dot(&n) > 0.0 { 3 } else { 4 }] += 1;
+                // compressive fn > 0, tensile fn < 0 (a pair at exactly zero force is neither)
+                let fnm = -self.pairs.out[k].f.dot(&n);
+                if fnm > 0.0 {
+                    counts[3] += 1;
+                } else if fnm < 0.0 {
+                    counts[4] += 1;
+                }
             } else if gap >= 0.0 {
                 continue;
             }

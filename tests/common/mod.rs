@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+use granmpi::io::h5::{self, State};
+
 /// The granmpi binary under test.
 pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_granmpi")
@@ -92,3 +94,147 @@ log_every = 100
     );
     write_input(dir, "scene.in", &text)
 }
+
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).to_string()
+}
+
+/// One `mpirun` at a time: the tests of this file run in parallel threads, and several
+/// multi-rank jobs at once would oversubscribe the machine many times over.
+pub static MPIRUN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs `input` on `ranks` ranks of `threads` threads each into `out`.
+pub fn granmpi(ranks: usize, threads: usize, input: &Path, out: &Path) -> Output {
+    let _one = MPIRUN.lock().unwrap_or_else(|e| e.into_inner());
+    run_with_timeout(
+        Command::new(mpirun())
+            .args([
+                "-np",
+                &ranks.to_string(),
+                bin(),
+                "--threads",
+                &threads.to_string(),
+                "--out",
+            ])
+            .arg(out)
+            .arg(input),
+        Duration::from_secs(600),
+    )
+}
+
+pub fn run_ok(ranks: usize, threads: usize, input: &Path, out: &Path) -> String {
+    let o = granmpi(ranks, threads, input, out);
+    assert!(
+        o.status.success(),
+        "{ranks} ranks x {threads} threads: exit {:?}\n{}\n{}",
+        o.status,
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    text(&o.stdout)
+}
+
+fn bits3(v: &[[f64; 3]], k: usize) -> [u64; 3] {
+    v[k].map(f64::to_bits)
+}
+
+/// A state file as bits, particles sorted by id and contacts by (i, j): everything but the
+/// owner ranks, which differ by design.
+pub fn canonical(st: &State) -> Vec<Vec<u64>> {
+    let p = &st.particles;
+    let mut rows: Vec<Vec<u64>> = (0..p.id.len())
+        .map(|k| {
+            let mut r = vec![0, p.id[k], p.radius[k].to_bits(), p.density[k].to_bits()];
+            r.extend(bits3(&p.position, k));
+            r.extend(bits3(&p.velocity, k));
+            r.extend(bits3(&p.angular_velocity, k));
+            r.extend(p.stress[k].map(f64::to_bits));
+            r.push(p.pressure[k].to_bits());
+            r
+        })
+        .collect();
+    let c = &st.contacts;
+    rows.extend((0..c.i.len()).map(|k| {
+        let mut r = vec![1, c.i[k], c.j[k]];
+        r.extend(bits3(&c.point, k));
+        r.extend(bits3(&c.normal, k));
+        r.push(c.fnormal[k].to_bits());
+        r.extend(bits3(&c.ft, k));
+        r.push(c.gap[k].to_bits());
+        r.extend(bits3(&c.history, k));
+        if let (Some(v), Some(b)) = (c.volume.get(k), c.bonded.get(k)) {
+            r.extend([v.to_bits(), *b as u64]);
+        }
+        r
+    }));
+    rows.sort();
+    let m = &st.meta;
+    let mut head = vec![
+        2,
+        m.step,
+        m.time.to_bits(),
+        m.solid_fraction.to_bits(),
+        m.converged as u64,
+    ];
+    head.extend(m.box_lo.map(f64::to_bits));
+    head.extend(m.box_hi.map(f64::to_bits));
+    if let Some(w) = &m.wet {
+        head.extend([
+            w.liquid_volume.to_bits(),
+            w.liquid_bridges.to_bits(),
+            w.liquid_held.to_bits(),
+            w.distributed as u64,
+        ]);
+    }
+    rows.push(head);
+    rows
+}
+
+/// Runs `input` with each (ranks, threads) layout (into `runs-<stem>/r<ranks>t<threads>`
+/// beside it) and checks that `files` are the same bits
+/// in all of them; returns the logs.
+pub fn same_bits_for(input: &Path, layouts: &[(usize, usize)], files: &[&str]) -> Vec<String> {
+    let dir = input.parent().unwrap().join(format!(
+        "runs-{}",
+        input.file_stem().unwrap().to_string_lossy()
+    ));
+    let mut reference: Option<Vec<Vec<Vec<u64>>>> = None;
+    let mut logs = Vec::new();
+    for &(ranks, threads) in layouts {
+        let out = dir.join(format!("r{ranks}t{threads}"));
+        logs.push(run_ok(ranks, threads, input, &out));
+        let states: Vec<Vec<Vec<u64>>> = files
+            .iter()
+            .map(|f| {
+                let st = h5::read_state(&out.join(f)).unwrap();
+                // every particle once, every contact once, owners are real ranks
+                let mut ids = st.particles.id.clone();
+                ids.sort_unstable();
+                ids.dedup();
+                assert_eq!(ids.len(), st.particles.id.len(), "{f}: a particle twice");
+                let mut cs: Vec<(u64, u64)> = (0..st.contacts.i.len())
+                    .map(|k| (st.contacts.i[k], st.contacts.j[k]))
+                    .collect();
+                cs.sort_unstable();
+                cs.dedup();
+                assert_eq!(cs.len(), st.contacts.i.len(), "{f}: a contact twice");
+                assert!(st.particle_rank.iter().all(|&r| (r as usize) < ranks));
+                canonical(&st)
+            })
+            .collect();
+        match &reference {
+            None => reference = Some(states),
+            Some(r) => {
+                for (k, f) in files.iter().enumerate() {
+                    assert!(
+                        r[k] == states[k],
+                        "{f} differs on {ranks} ranks x {threads} threads from {:?}",
+                        layouts[0]
+                    );
+                }
+            }
+        }
+    }
+    logs
+}
+
