@@ -450,7 +450,11 @@ impl combos::WithLaws for Job<'_> {
             "# {n} particles, {} rank(s) x {} thread(s), laws: linear spring-dashpot normal{}, dt {:.4e} s = tc/{:.1}, skin {:.3e} m",
             comm.size(),
             opts.threads,
-            if T::ACTIVE { " + tangential spring with Coulomb cap" } else { ", frictionless" },
+            format!(
+                "{}{}",
+                if T::ACTIVE { " + tangential spring with Coulomb cap" } else { ", frictionless" },
+                if C::ACTIVE { " + capillary bridges" } else { "" }
+            ),
             resolved.dt,
             resolved.tc / resolved.dt,
             resolved.skin
@@ -774,6 +778,17 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         "kn, kt           {:.6e} N/m, {:.6e} N/m",
         scene.material.kn, scene.material.kt
     );
+    if let (true, Some(w)) = (C::ACTIVE, &scene.cohesion) {
+        println!(
+            "cohesion         capillary bridges (physics.md §3): kappa {:.6e} N/m, f0 = kappa R_max {:.6e} N, water content {}, liquid density {} kg/m3, contact angle {:.2} deg, c {}",
+            md.cohesion.kappa(),
+            md.cohesion.kappa() * rmax,
+            w.water_content,
+            w.density,
+            w.contact_angle.to_degrees(),
+            w.lambda_c
+        );
+    }
     println!("contact time tc  {:.6e} s (lightest pair, undamped)", r.tc);
     println!(
         "dt               {:.6e} s = tc/{:.2} (stability limit tc/25 = {:.6e} s)",
