@@ -390,11 +390,17 @@ impl combos::WithLaws for Job<'_> {
             }
             code
         };
-        let (mut md, relax_steps) =
-            match prepare(scene, &resolved, particles, sbox, (normal, tangential, cohesion), comm) {
-                Ok(x) => x,
-                Err(e) => return report(e),
-            };
+        let (mut md, relax_steps) = match prepare(
+            scene,
+            &resolved,
+            particles,
+            sbox,
+            (normal, tangential, cohesion),
+            comm,
+        ) {
+            Ok(x) => x,
+            Err(e) => return report(e),
+        };
         let n = comm_sum(comm, md.n_own() as u64);
         if opts.command == Command::Check {
             let info = global_info(&md, comm);
@@ -712,7 +718,10 @@ struct GlobalInfo {
     walls: u64,
 }
 
-fn global_info<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(md: &Md<N, T, C>, comm: &dyn Comm) -> GlobalInfo {
+fn global_info<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &Md<N, T, C>,
+    comm: &dyn Comm,
+) -> GlobalInfo {
     let n = md.n_own();
     let mut acc = vec![crate::exact::ExactSum::new()];
     let mut ext = [f64::NEG_INFINITY; 2];

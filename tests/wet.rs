@@ -28,7 +28,12 @@ use granmpi::walls::Walls;
 /// The log rows of a run (lines starting with a step number), split in columns.
 fn rows(log: &str) -> Vec<Vec<String>> {
     log.lines()
-        .filter(|l| l.trim_start().chars().next().is_some_and(|c| c.is_ascii_digit()))
+        .filter(|l| {
+            l.trim_start()
+                .chars()
+                .next()
+                .is_some_and(|c| c.is_ascii_digit())
+        })
         .map(|l| l.split_whitespace().map(String::from).collect())
         .collect()
 }
@@ -119,7 +124,10 @@ fn liquid_is_conserved_and_rank_independent_through_the_s7_protocol() {
         .filter(|&k| s3.contacts.j[k] > u64::MAX - 6)
         .map(|k| s3.contacts.fnormal[k])
         .sum();
-    assert!(wall_f < 5.0 * f0, "walls still carry {wall_f} N (f0 = {f0} N)");
+    assert!(
+        wall_f < 5.0 * f0,
+        "walls still carry {wall_f} N (f0 = {f0} N)"
+    );
 }
 
 fn run_one(input: &Path, out: &Path) -> String {
@@ -130,7 +138,12 @@ fn run_one(input: &Path, out: &Path) -> String {
             .arg(input),
         Duration::from_secs(300),
     );
-    assert!(o.status.success(), "{}\n{}", text(&o.stdout), text(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
     text(&o.stdout)
 }
 
@@ -140,7 +153,10 @@ fn a_dry_scene_has_no_bridge_data_and_zero_water_is_still_wet() {
     let dry = std::fs::read_to_string(root().join("inputs/quick/s5.in"))
         .unwrap()
         .replace("count = 800\n", "count = 200\n");
-    let log = run_one(&write_input(dir.path(), "dry.in", &dry), &dir.path().join("dry"));
+    let log = run_one(
+        &write_input(dir.path(), "dry.in", &dry),
+        &dir.path().join("dry"),
+    );
     assert!(!log.contains("z_comp") && !log.contains("liquid"));
     let st = h5::read_state(&dir.path().join("dry/final.h5")).unwrap();
     assert!(st.meta.wet.is_none());
@@ -149,11 +165,17 @@ fn a_dry_scene_has_no_bridge_data_and_zero_water_is_still_wet() {
     let zero = std::fs::read_to_string(small_s7(dir.path(), 200))
         .unwrap()
         .replace("water_content = 0.007", "water_content = 0.0");
-    let log = run_one(&write_input(dir.path(), "zero.in", &zero), &dir.path().join("zero"));
+    let log = run_one(
+        &write_input(dir.path(), "zero.in", &zero),
+        &dir.path().join("zero"),
+    );
     assert!(log.contains("z_comp"), "{log}");
     let st = h5::read_state(&dir.path().join("zero/final.h5")).unwrap();
     let w = st.meta.wet.unwrap();
-    assert_eq!((w.liquid_volume, w.liquid_bridges, w.liquid_held), (0.0, 0.0, 0.0));
+    assert_eq!(
+        (w.liquid_volume, w.liquid_bridges, w.liquid_held),
+        (0.0, 0.0, 0.0)
+    );
     let c = &st.contacts;
     assert!(c.bonded.iter().any(|&b| b == 1));
     assert!(c.gap.iter().all(|&g| g <= 0.0));
@@ -248,7 +270,10 @@ fn a_bonded_pair_pulled_apart_follows_the_law_and_breaks_without_a_spike() {
         let mut broke = None;
         for (k, &(gap, f, want)) in trace.iter().enumerate() {
             assert!(f.is_finite());
-            assert!(f >= -f0 * (1.0 + 1e-12), "step {k}: {f} beyond the adhesion {f0}");
+            assert!(
+                f >= -f0 * (1.0 + 1e-12),
+                "step {k}: {f} beyond the adhesion {f0}"
+            );
             if broke.is_none() {
                 assert!(
                     (f - want).abs() <= 1e-9 * f0,
@@ -264,7 +289,10 @@ fn a_bonded_pair_pulled_apart_follows_the_law_and_breaks_without_a_spike() {
         }
         let k = broke.expect("the bridge broke");
         let gap_at = trace[k].0;
-        assert!(gap_at >= dmax && gap_at <= dmax + 2.0 * u * md.dt, "{gap_at} vs {dmax}");
+        assert!(
+            gap_at >= dmax && gap_at <= dmax + 2.0 * u * md.dt,
+            "{gap_at} vs {dmax}"
+        );
         // the last force before the rupture is the law's smallest, the value at δn_max (to
         // within the one step of gap it is short of it): the force drops from there to zero
         let before = -trace[k - 1].1;
@@ -299,7 +327,11 @@ fn a_bonded_pair_pushed_together_has_no_jump_at_contact() {
     for w in trace.windows(2) {
         let ((g0, f0, want0), (g1, f1, _)) = (w[0], w[1]);
         assert!((f0 - want0).abs() <= 1e-9 * law.adhesion(R, 0.5 * R));
-        assert!((f1 - f0).abs() <= 1.5 * bound, "jump {} at gap {g0} → {g1}", f1 - f0);
+        assert!(
+            (f1 - f0).abs() <= 1.5 * bound,
+            "jump {} at gap {g0} → {g1}",
+            f1 - f0
+        );
         crossed |= g0 > 0.0 && g1 <= 0.0;
     }
     assert!(crossed, "the spheres did not reach contact");
@@ -315,7 +347,10 @@ fn a_cluster_of_size_ratio_10_with_bridges_stays_finite_and_bounded() {
     let centres = [[c[0] - big, c[1], c[2]], [c[0] + big - 1e-7, c[1], c[2]]];
     let mut id = 1;
     for (b, ctr) in centres.iter().enumerate() {
-        csv.push_str(&format!("{id},{big},2600,{},{},{}\n", ctr[0], ctr[1], ctr[2]));
+        csv.push_str(&format!(
+            "{id},{big},2600,{},{},{}\n",
+            ctr[0], ctr[1], ctr[2]
+        ));
         id += 1;
         let n = 40;
         for k in 0..n {
@@ -323,7 +358,11 @@ fn a_cluster_of_size_ratio_10_with_bridges_stays_finite_and_bounded() {
             let z = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
             let phi = k as f64 * 2.399963;
             let (s, cz) = ((1.0 - z * z).sqrt(), z);
-            let dirv = [cz * if b == 0 { -1.0 } else { 1.0 }, s * phi.cos(), s * phi.sin()];
+            let dirv = [
+                cz * if b == 0 { -1.0 } else { 1.0 },
+                s * phi.cos(),
+                s * phi.sin(),
+            ];
             if (b == 0 && dirv[0] > 0.5) || (b == 1 && dirv[0] < -0.5) {
                 continue; // not between the two big spheres
             }
@@ -378,7 +417,11 @@ log_every = 500
     let f0 = st.meta.wet.unwrap().f0;
     let bonds = st.contacts.i.len() as f64;
     let bound = 2.0 * bonds * f0 * 1e-4;
-    assert!(ke.iter().all(|&k| k <= bound), "ke up to {:?} > {bound}", ke.iter().cloned().fold(0.0, f64::max));
+    assert!(
+        ke.iter().all(|&k| k <= bound),
+        "ke up to {:?} > {bound}",
+        ke.iter().cloned().fold(0.0, f64::max)
+    );
     for x in &p.position {
         let d = ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt();
         assert!(d < 3.5 * big, "a particle at {d} m from the centre");

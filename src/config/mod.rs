@@ -838,7 +838,10 @@ fn wet(c: &Checker, on: bool, l: Option<&schema::LiquidIn>) -> Result<Option<Wet
         ));
     }
     let density = c.positive("liquid.density", l.density.unwrap_or(1000.0))?;
-    let surface_tension = c.positive("liquid.surface_tension", l.surface_tension.unwrap_or(0.0728))?;
+    let surface_tension = c.positive(
+        "liquid.surface_tension",
+        l.surface_tension.unwrap_or(0.0728),
+    )?;
     let theta = l.contact_angle.unwrap_or(0.0);
     if !(theta.is_finite() && (0.0..90.0).contains(&theta)) {
         return Err(c.err(

@@ -366,7 +366,11 @@ impl Halo {
                     .collect()
             })
             .collect();
-        let mut rbuf: Vec<Vec<f64>> = self.recvs.iter().map(|&(_, _, c)| vec![0.0; k * c]).collect();
+        let mut rbuf: Vec<Vec<f64>> = self
+            .recvs
+            .iter()
+            .map(|&(_, _, c)| vec![0.0; k * c])
+            .collect();
         if !self.sends.is_empty() || !self.recvs.is_empty() {
             let sends: Vec<(usize, &[f64])> = self
                 .sends

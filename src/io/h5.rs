@@ -706,6 +706,12 @@ mod tests {
         w.contacts.volume = vec![2e-12];
         w.contacts.bonded = vec![1];
         write_state(&path, &w, Driver::Serial).unwrap();
-        assert_eq!(read_state(&path).unwrap(), State { particle_rank: vec![0, 0], ..w });
+        assert_eq!(
+            read_state(&path).unwrap(),
+            State {
+                particle_rank: vec![0, 0],
+                ..w
+            }
+        );
     }
 }

@@ -261,7 +261,10 @@ mod tests {
         for gap in [-1e-6, 0.0, 1e-6, 0.3 * lam, lam, 2.0 * lam, 0.99 * b.dmax] {
             let want = -c.formula(b.q as f64 * c.quantum, gap, ra, rb);
             let got = c.force(&b, gap, ra, rb);
-            assert!((got - want).abs() <= 1e-12 * f0, "gap {gap}: {got} vs {want}");
+            assert!(
+                (got - want).abs() <= 1e-12 * f0,
+                "gap {gap}: {got} vs {want}"
+            );
         }
     }
 

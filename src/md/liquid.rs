@@ -130,9 +130,10 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         let eligible = |w: f64, gap: f64, total: f64| {
             gap <= 0.0
                 || (q_tot > 0
-                    && gap <= self
-                        .cohesion
-                        .rupture_distance(share(q_tot, w, total) as f64 * quantum))
+                    && gap
+                        <= self
+                            .cohesion
+                            .rupture_distance(share(q_tot, w, total) as f64 * quantum))
         };
         // g(W): the weight and number of the pairs eligible at W (counted by a's owner)
         let g = |total: f64| -> (f64, u64) {
@@ -283,7 +284,10 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                     w += self.weight(k);
                 }
             }
-            let (s, e) = (self.gather.start[i] as usize, self.gather.start[i + 1] as usize);
+            let (s, e) = (
+                self.gather.start[i] as usize,
+                self.gather.start[i + 1] as usize,
+            );
             for &g in &self.gather.entries[s..e] {
                 let k = (g >> 2) as usize;
                 if g & 3 == AS_B && C::bonded(&self.pairs.hist[k].c) {

@@ -240,8 +240,7 @@ impl Stats {
 }
 
 /// The history of a pair: tangential spring and liquid bridge (each `()` when its slot is off).
-pub type PairHistory<T, C> =
-    PairHist<<T as TangentialLaw>::History, <C as CohesionLaw>::History>;
+pub type PairHistory<T, C> = PairHist<<T as TangentialLaw>::History, <C as CohesionLaw>::History>;
 
 /// The MD system: state plus scratch memory. `C` is the cohesion slot ([`Off`]: dry).
 #[derive(Debug, Clone)]

@@ -86,7 +86,10 @@ fn log_row(md_step: u64, time: f64, s: &Stats, rate: f64, imbalance: f64, wet: b
     );
     if wet {
         let (zc, zt) = s.bond_coordination();
-        row.push_str(&format!(" {zc:>7.3} {zt:>7.3} {:>15.9e}", s.liquid_volume()));
+        row.push_str(&format!(
+            " {zc:>7.3} {zt:>7.3} {:>15.9e}",
+            s.liquid_volume()
+        ));
     }
     row
 }
@@ -252,7 +255,10 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         stress,
         pressure,
         liquid: if C::ACTIVE {
-            p.film[..n_own].iter().map(|&q| q as f64 * quantum).collect()
+            p.film[..n_own]
+                .iter()
+                .map(|&q| q as f64 * quantum)
+                .collect()
         } else {
             Vec::new()
         },
@@ -338,7 +344,12 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 walls, pressure, ..
             } => (held(walls, pressure), false),
             StageKind::Wet => {
-                log.line(&format!("# stage {} \"{}\": {}", si + 1, stage.name, describe(stage)));
+                log.line(&format!(
+                    "# stage {} \"{}\": {}",
+                    si + 1,
+                    stage.name,
+                    describe(stage)
+                ));
                 wet_now(md, scene, comm, log, mean_d)?;
                 good.clone_from(md);
                 if scene.output.save_stages {
@@ -377,7 +388,14 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         let mut last_stats = md.stats(comm);
         let mut t_rate = Instant::now();
         let mut rate_steps = 0u64;
-        log.line(&log_row(md.step, md.time, &last_stats, 0.0, md.imbalance, wet));
+        log.line(&log_row(
+            md.step,
+            md.time,
+            &last_stats,
+            0.0,
+            md.imbalance,
+            wet,
+        ));
         loop {
             let done = md.step - start;
             match &stage.kind {
@@ -420,7 +438,14 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 } else {
                     0.0
                 };
-                log.line(&log_row(md.step, md.time, &last_stats, rate, md.imbalance, wet));
+                log.line(&log_row(
+                    md.step,
+                    md.time,
+                    &last_stats,
+                    rate,
+                    md.imbalance,
+                    wet,
+                ));
                 t_rate = Instant::now();
                 rate_steps = 0;
                 good.clone_from(md);

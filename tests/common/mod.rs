@@ -237,4 +237,3 @@ pub fn same_bits_for(input: &Path, layouts: &[(usize, usize)], files: &[&str]) -
     }
     logs
 }
-
