@@ -32,11 +32,30 @@ pub fn contact<N: NormalLaw, T: TangentialLaw>(
     meff: f64,
     dt: f64,
 ) -> ContactOut {
+    attracted_contact(normal, tangential, hist, n, overlap, vrel, meff, dt, 0.0)
+}
+
+/// A touching contact with an attraction `fc` ≥ 0 added to the repulsion `fn_r`:
+/// `fn = fn_r − fc`, friction capped by `μ fn_r` (`fc = 0` is a dry contact, the same bits).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn attracted_contact<N: NormalLaw, T: TangentialLaw>(
+    normal: &N,
+    tangential: &T,
+    hist: &mut T::History,
+    n: V3,
+    overlap: f64,
+    vrel: V3,
+    meff: f64,
+    dt: f64,
+    fc: f64,
+) -> ContactOut {
     let vn = vrel.dot(&n);
-    let fnormal = normal.force(overlap, vn, meff);
+    let fr = normal.force(overlap, vn, meff);
+    let fnormal = fr - fc;
     if T::ACTIVE {
         let vt = vrel - n * vn;
-        let ft = tangential.force(hist, &n, &vt, fnormal, meff, dt);
+        let ft = tangential.force(hist, &n, &vt, fr, meff, dt);
         ContactOut {
             force: ft - n * fnormal,
             ntf: n.cross(&ft),
@@ -77,24 +96,17 @@ pub fn bonded_contact<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     if overlap > 0.0 {
         cohesion.bond(&mut hist.c);
         let fc = cohesion.force(&hist.c, -overlap, radii.0, radii.1);
-        let vn = vrel.dot(&n);
-        let fr = normal.force(overlap, vn, meff);
-        let fnormal = fr - fc;
-        if T::ACTIVE {
-            let vt = vrel - n * vn;
-            let ft = tangential.force(&mut hist.t, &n, &vt, fr, meff, dt);
-            ContactOut {
-                force: ft - n * fnormal,
-                ntf: n.cross(&ft),
-                fnormal,
-            }
-        } else {
-            ContactOut {
-                force: -(n * fnormal),
-                ntf: V3::zeros(),
-                fnormal,
-            }
-        }
+        attracted_contact(
+            normal,
+            tangential,
+            &mut hist.t,
+            n,
+            overlap,
+            vrel,
+            meff,
+            dt,
+            fc,
+        )
     } else {
         hist.t = T::History::default();
         let fc = cohesion.force(&hist.c, -overlap, radii.0, radii.1);
