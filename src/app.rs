@@ -117,6 +117,40 @@ pub fn run(opts: Options) -> i32 {
 }
 
 /// Prints an agreed failure's message (on the rank that carries it); returns its exit code.
+/// `granmpi analyze`: the lowest rank analyses (a serial pass, see `analysis`), the other
+/// ranks of an `mpirun` wait for its exit code. Prints the output directory and the
+/// headline numbers.
+pub fn analyze(req: crate::analysis::report::Request) -> i32 {
+    let Some(universe) = mpi::initialize() else {
+        eprintln!("granmpi: error: MPI could not be initialised");
+        return 1;
+    };
+    let comm = MpiComm::new(universe.world());
+    let code = if comm.rank() == 0 {
+        let t = std::time::Instant::now();
+        match crate::analysis::report::run(&req) {
+            Ok((out, lines)) => {
+                for l in lines {
+                    println!("{l}");
+                }
+                println!(
+                    "granmpi analyze: wrote {}/ (report.md, summary.json, CSV tables, SVG and PNG figures) in {:.2} s",
+                    out.display(),
+                    t.elapsed().as_secs_f64()
+                );
+                exit::OK
+            }
+            Err(e) => {
+                eprintln!("granmpi: error: {e}");
+                e.code
+            }
+        }
+    } else {
+        0
+    };
+    comm.all_gather(&[code as u64])[0][0] as i32
+}
+
 fn report(e: (i32, Option<String>)) -> i32 {
     if let Some(m) = e.1 {
         eprintln!("granmpi: error: {m}");

@@ -13,7 +13,7 @@ use std::process::Command;
 use std::time::Duration;
 
 mod common;
-use common::{mpirun, root, run_with_timeout, same_bits_for, text, write_input};
+use common::{mpirun, root, run_with_timeout, same_bits_for, small, text, write_input};
 
 use granmpi::config::{Damping, Material};
 use granmpi::domain::{Serial, SimBox};
@@ -38,21 +38,10 @@ fn rows(log: &str) -> Vec<Vec<String>> {
         .collect()
 }
 
-/// The quick S7 input with fewer particles (the protocol unchanged).
-fn small_s7(dir: &Path, count: usize) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(root().join("inputs/quick/s7.in")).unwrap();
-    assert!(text.contains("count = 800\n"));
-    write_input(
-        dir,
-        "s7.in",
-        &text.replace("count = 800\n", &format!("count = {count}\n")),
-    )
-}
-
 #[test]
 fn liquid_is_conserved_and_rank_independent_through_the_s7_protocol() {
     let dir = tempfile::tempdir().unwrap();
-    let input = small_s7(dir.path(), 400);
+    let input = small(dir.path(), "s7", 400);
     // stages: 1 dry compaction, 2 wetting, 3 unconfined relaxation, 4 wet compaction
     let logs = same_bits_for(
         &input,
@@ -162,7 +151,7 @@ fn a_dry_scene_has_no_bridge_data_and_zero_water_is_still_wet() {
     assert!(st.meta.wet.is_none());
     assert!(st.contacts.volume.is_empty() && st.particles.liquid.is_empty());
     // wet without water: bonds in contact (adhesion), none across a gap, no liquid
-    let zero = std::fs::read_to_string(small_s7(dir.path(), 200))
+    let zero = std::fs::read_to_string(small(dir.path(), "s7", 200))
         .unwrap()
         .replace("water_content = 0.007", "water_content = 0.0");
     let log = run_one(

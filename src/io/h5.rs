@@ -490,7 +490,9 @@ fn collective_write<T: H5Type>(
 /// Reads a state file (any driver wrote it; read serially).
 pub fn read_state(path: &Path) -> Result<State, IoError> {
     let e = |x: hdf5::Error| err(path, x);
-    let file = File::open(path).map_err(e)?;
+    let file = File::open(path)
+        .map_err(|x| err(path, format!("cannot be opened as an HDF5 file ({x})")))?;
+    check_layout(&file).map_err(|m| err(path, m))?;
     let sattr = |n: &str| -> Result<String, IoError> {
         Ok(file
             .attr(n)
@@ -536,11 +538,7 @@ pub fn read_state(path: &Path) -> Result<State, IoError> {
         wet: None,
     };
     let mut meta = meta;
-    let wet = file
-        .attr("cohesion")
-        .and_then(|a| a.read_scalar::<u8>())
-        .unwrap_or(0)
-        != 0;
+    let wet = is_wet(&file);
     if wet {
         let f = |n: &str| -> Result<f64, IoError> {
             file.attr(n)
@@ -627,6 +625,87 @@ pub fn read_state(path: &Path) -> Result<State, IoError> {
         contacts,
         particle_rank,
     })
+}
+
+/// Whether a state file is of a wet scene (root attribute `cohesion = 1`).
+fn is_wet(file: &File) -> bool {
+    file.attr("cohesion")
+        .and_then(|a| a.read_scalar::<u8>())
+        .unwrap_or(0)
+        != 0
+}
+
+/// Root attributes every state file has.
+const ROOT_ATTRS: [&str; 11] = [
+    "granmpi_version",
+    "input",
+    "method",
+    "stage",
+    "step",
+    "time",
+    "solid_fraction",
+    "box_lo",
+    "box_hi",
+    "periodic",
+    "converged",
+];
+/// Datasets every state file has.
+const DATASETS: [&str; 17] = [
+    "particles/id",
+    "particles/radius",
+    "particles/density",
+    "particles/position",
+    "particles/velocity",
+    "particles/angular_velocity",
+    "particles/stress",
+    "particles/pressure",
+    "particles/rank",
+    "contacts/i",
+    "contacts/j",
+    "contacts/point",
+    "contacts/normal",
+    "contacts/fn",
+    "contacts/ft",
+    "contacts/gap",
+    "contacts/history",
+];
+
+/// Says what a file lacks to be a granmpi state file: its first missing attribute or
+/// dataset, by name.
+fn check_layout(file: &File) -> Result<(), String> {
+    let attrs = file.attr_names().map_err(|x| x.to_string())?;
+    if !attrs.iter().any(|a| a == "granmpi_version") {
+        return Err("not a granmpi output file: it has no root attribute granmpi_version".into());
+    }
+    for a in ROOT_ATTRS {
+        if !attrs.iter().any(|x| x == a) {
+            return Err(format!(
+                "root attribute {a} is missing (every granmpi state file has it)"
+            ));
+        }
+    }
+    let has = |path: &str| {
+        let (g, _) = path.split_once('/').unwrap_or((path, ""));
+        file.link_exists(g) && file.link_exists(path)
+    };
+    for d in DATASETS {
+        if !has(d) {
+            return Err(format!(
+                "dataset /{d} is missing (every granmpi state file has it)"
+            ));
+        }
+    }
+    let wet = is_wet(file);
+    if wet {
+        for d in ["contacts/volume", "contacts/bonded", "particles/liquid"] {
+            if !has(d) {
+                return Err(format!(
+                    "dataset /{d} is missing (the file is of a wet scene: cohesion = 1)"
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn chunks3(v: Vec<f64>) -> Vec<[f64; 3]> {

@@ -95,6 +95,21 @@ log_every = 100
     write_input(dir, "scene.in", &text)
 }
 
+/// The quick input of a sample (`inputs/quick/<name>.in`, 800 particles) with fewer
+/// particles, the protocol unchanged; written as `dir/<name>.in`.
+pub fn small(dir: &Path, name: &str, count: usize) -> PathBuf {
+    let text = std::fs::read_to_string(root().join(format!("inputs/quick/{name}.in"))).unwrap();
+    assert!(
+        text.contains("count = 800\n"),
+        "inputs/quick/{name}.in: count = 800 expected"
+    );
+    write_input(
+        dir,
+        &format!("{name}.in"),
+        &text.replace("count = 800\n", &format!("count = {count}\n")),
+    )
+}
+
 pub fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).to_string()
 }

@@ -1,0 +1,257 @@
+#!/usr/bin/env python3
+"""Writes the reproduction report (docs/results.md) from the runs and analyses of
+scripts/reproduce: for each figure of the paper, our figure next to what the paper reports.
+
+Usage (called by scripts/reproduce): reproduce_report.py ROOT INPUTS REPORT FIGS
+  ROOT    results/reproduce (runs in ROOT/sN/, analyses in ROOT/analysis/<name>/)
+  INPUTS  inputs or inputs/quick
+  REPORT  the markdown file to write
+  FIGS    the directory the figures are copied to (beside REPORT)
+Standard library only.
+"""
+import csv
+import datetime
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+root, inputs, report, figs = sys.argv[1:5]
+samples = ["s1", "s2", "s3", "s4", "s5", "s6", "s7"]
+method = {"s1": "CD", "s2": "CD", "s3": "CD", "s4": "MD", "s5": "MD", "s6": "MD", "s7": "MD"}
+what = {
+    "s1": "20,000 dry spheres, isotropic 100 Pa",
+    "s2": "20,000 dry spheres, triaxial from S1",
+    "s3": "20,000 dry polyhedra, isotropic 100 Pa",
+    "s4": "8,000 dry spheres, isotropic \"0 Pa\"",
+    "s5": "8,000 dry spheres, isotropic 100 Pa",
+    "s6": "8,000 wet spheres, unconfined (pm = 0)",
+    "s7": "8,000 wet spheres, isotropic 100 Pa",
+}
+
+
+def load(name):
+    p = os.path.join(root, "analysis", name, "summary.json")
+    if not os.path.exists(p):
+        return None
+    with open(p) as f:
+        return json.load(f)
+
+
+def sample(name):
+    j = load(name)
+    return j["samples"][0] if j else None
+
+
+def times(name):
+    p = os.path.join(root, name, "time.txt")
+    if not os.path.exists(p):
+        return None
+    with open(p) as f:
+        lines = f.read().split("\n")
+    wall, user, sys_ = (float(x) for x in lines[0].split())
+    np_, threads, when = lines[1].split()
+    return wall, user + sys_, int(np_), int(threads), when
+
+
+def pdf_peak(name, label, table="force_pdf"):
+    """x of the largest density of a pdf CSV."""
+    p = os.path.join(root, "analysis", name, f"{label}_{table}.csv")
+    best = None
+    with open(p) as f:
+        for r in csv.DictReader(f):
+            d = float(r["pdf"])
+            if best is None or d > best[1]:
+                best = (float(r["x"]), d)
+    return best[0]
+
+
+def fig(name, stem, new):
+    """Copies ROOT/analysis/name/stem.svg to FIGS/new.svg; returns its path from REPORT."""
+    src = os.path.join(root, "analysis", name, stem + ".svg")
+    if not os.path.exists(src):
+        return None
+    os.makedirs(figs, exist_ok=True)
+    shutil.copyfile(src, os.path.join(figs, new + ".svg"))
+    return os.path.relpath(os.path.join(figs, new + ".svg"), os.path.dirname(report))
+
+
+def fit(f):
+    return "–" if f is None else f"{f['rate']:.2f} ± {f['error']:.2f}"
+
+
+def mix_range(r):
+    return "none" if r["to"] == 0 else f"({r['from']}, {r['to']}]"
+
+
+def num3(v):
+    return "–" if v is None else f"{v:.3f}"
+
+
+def spans(b):
+    s = [a for a, t in zip("xyz", b) if t]
+    return ", ".join(s) if s else "none"
+
+
+exists = {s: os.path.exists(os.path.join(inputs, s + ".in")) for s in samples}
+data = {s: sample(s) for s in samples if exists[s]}
+try:
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True, check=True).stdout.strip()
+except Exception:
+    commit = "unknown"
+
+out = []
+w = out.append
+w("# Reproducing the paper\n")
+w(f"Written by `scripts/reproduce` on {datetime.date.today().isoformat()} (commit {commit}), "
+  f"from the runs in `{root}/` and their analyses (`granmpi analyze`). Every number below "
+  "is read from the analyses' `summary.json`; run times are whole-process times of "
+  "`mpirun.mpich -np N granmpi`, measured by the script (wall clock, and the CPU time of all "
+  "ranks).\n")
+w("## The samples\n")
+w("| sample | method | what | status | ranks × threads | run time (wall) | CPU time | stage, converged | ν | z | p (Pa) |")
+w("|---|---|---|---|---|---|---|---|---|---|---|")
+for s in samples:
+    if not exists[s]:
+        w(f"| {s.upper()} | {method[s]} | {what[s]} | **missing**: `{inputs}/{s}.in` does not exist yet "
+          f"({'contact dynamics' if method[s] == 'CD' else 'its method'} has not landed) | | | | | | | |")
+        continue
+    d = data[s]
+    t = times(s)
+    if d is None:
+        w(f"| {s.upper()} | {method[s]} | {what[s]} | not analysed | | | | | | | |")
+        continue
+    with open(os.path.join(inputs, s + ".in")) as f:
+        current = f.read()
+    status = ("run and analysed" if d["input"] == current else
+              f"**stale**: run from an input that differs from today's `{inputs}/{s}.in`")
+    tt = ("–", "–", "–") if t is None else (f"{t[2]} × {t[3]}", f"{t[0]:.0f} s", f"{t[1]:.0f} s")
+    w(f"| {s.upper()} | {method[s]} | {what[s]} | {status} | {tt[0]} | {tt[1]} | {tt[2]} | "
+      f"{d['stage']}, {'yes' if d['converged'] else 'no'} | {d['solid_fraction']:.4f} | "
+      f"{d['coordination']['z']:.3f} | {d['stress']['particle_sum_pressure']:.2f} |")
+w("")
+
+
+def missing(*names):
+    m = [n.upper() for n in names if not exists[n]]
+    return f"**{' and '.join(m)} missing** (contact dynamics has not landed): " if m else ""
+
+
+# Fig. 2: S1 vs S4
+w("## Fig. 2: S1 (CD) vs S4 (MD), pdf of fn/<fn>\n")
+w("Paper: exponential fall-off of the strong forces with β ≈ 1.4 for both; a small peak just "
+  "below the mean; a finite value at zero force; more than 60% of the forces below the mean.\n")
+rows = []
+for s in ["s1", "s4", "s5"]:
+    if s in data and data[s]:
+        f = data[s]["forces"]
+        chi = (f["beta"] or {}).get("chi2_dof")
+        chi = "–" if chi is None else f"{chi:.2f}"
+        rows.append(f"| {s.upper()} | {fit(f['beta'])} (fn ≥ <fn>, χ²/dof {chi}) | "
+                    f"{100 * f['below_mean_fraction']:.1f}% | {f['pdf_at_zero']:.3f} ± {f['pdf_at_zero_error']:.3f} | "
+                    f"{f['peak']:.2f} | {f['max']:.2f} |")
+if rows:
+    w(missing("s1") + "S4 alone for now.")
+    w("\n| sample | β | below the mean | P(0) | pdf largest at | largest fn/<fn> |\n|---|---|---|---|---|---|")
+    out.extend(rows)
+    w("\n(S5, the same protocol as S4 at 100 Pa, is shown for comparison.)\n")
+    for s in ["s1-s4", "s4"]:
+        p = fig(s, "force_pdf", "fig2_force_pdf") if load(s) else None
+        q = fig(s, "force_pdf_log", "fig2_force_pdf_log") if load(s) else None
+        if p:
+            w(f"![pdf of fn/<fn>]({p}) ![log-linear]({q})\n")
+            break
+w("## Fig. 3: S1 vs S2 (anisotropy)\n")
+w("Paper: anisotropy strengthens strong and weak forces; β nearly unchanged; the peak near the "
+  "mean disappears and weak forces become nearly uniform.\n")
+w(missing("s1", "s2") + "nothing to compare yet. The analysis computes the fabric and force "
+  "anisotropies (a_c, a_n, a_t) and the mean force by direction for any file.\n")
+w("## Fig. 4: S3 (polyhedra), log-linear and log-log\n")
+w("Paper: exponential tail with β ≈ 0.97; a decreasing power law for weak forces.\n")
+w(missing("s3") + "the weak-force power-law fit is reported for every file; for the sphere "
+  "samples:\n")
+w("| sample | weak forces P ∝ (fn/<fn>)^(−a) on [0.01, 1] |\n|---|---|")
+for s in ["s4", "s5", "s6", "s7"]:
+    if s in data and data[s] and data[s]["forces"]["weak_power"]:
+        p = data[s]["forces"]["weak_power"]
+        w(f"| {s.upper()} | a = {p['exponent']:.3f} ± {p['error']:.3f} "
+          f"({'decreasing' if p['decreasing'] else 'not decreasing'}) |")
+w("")
+# S6 / S7
+w("## Fig. 5: S6 and S7, force networks\n")
+w("Paper: maps of tensile (green) and compressive (red) forces in a slice about three "
+  "diameters thick, segments between particle centres, thickness proportional to force.\n")
+for s in ["s6", "s7"]:
+    p = fig(s, f"{s.upper()}_force_network", f"fig5_{s}_force_network") if load(s) else None
+    if p:
+        w(f"{s.upper()}:\n\n![{s} force network]({p})\n")
+w("## S6: bond coordination\n")
+w("Paper: z ≈ 6.1, about 2.97 compressive and 3.13 tensile bonds per particle.\n")
+if data.get("s6"):
+    c = data["s6"]["coordination"]
+    w(f"Ours: z = {c['z']:.2f}: {c['z_compressive']:.2f} compressive and {c['z_tensile']:.2f} "
+      f"tensile bonds per particle; {100 * c['rattler_fraction']:.1f}% rattlers.\n")
+w("## Fig. 6: S6, pdf of fn/f0\n")
+w("Paper: two nearly symmetric exponentials exp(−αw |fn|/f0) with αw ≈ 4; the tensile side "
+  "cut off at fn = −f0; compressive forces up to about 2 f0; a distinct peak at fn = 0.\n")
+if data.get("s6"):
+    wf = data["s6"]["wet_forces"]
+    peak = pdf_peak("s6", "S6", "force_pdf_f0")
+    w(f"Ours: αw = {fit(wf['alpha_compressive'])} (compressive side), "
+      f"{fit(wf['alpha_tensile'])} (tensile side, fitted on [0, 1] with the cut); fn/f0 from "
+      f"{wf['min']:.3f} to {wf['max']:.3f}; the pdf is largest at fn/f0 = {peak:.3f} "
+      f"(f0 = {wf['f0']:.4e} N, p0 = {wf['p0']:.2f} Pa).\n")
+    p = fig("s6", "force_pdf_f0", "fig6_s6_force_pdf_f0")
+    w(f"![S6 pdf of fn/f0]({p})\n")
+w("## Fig. 7: S7 vs S5, both over f0\n")
+w("Paper: the symmetry is broken; the compressive exponent is close to the dry sample's; a "
+  "peak at zero force. Also pm/p0 ≈ 0.5.\n")
+ov = load("s7-s5")
+if ov and ov.get("overlay"):
+    o = ov["overlay"]
+    for f in o["over_f0"]:
+        w(f"- {f['label']} over the f0 of {o['reference']}: compressive α = {fit(f['alpha_compressive'])}, "
+          f"largest fn/f0 = {f['max']:.2f}")
+    s7 = data["s7"]
+    w(f"- S7 tensile side: αw = {fit(s7['wet_forces']['alpha_tensile'])}; "
+      f"pm/p0 = {s7['stress']['particle_sum_pressure'] / s7['wet_forces']['p0']:.2f} "
+      f"(Σ V_i σ_i / V over p0).\n")
+    p = fig("s7-s5", "force_pdf_f0", "fig7_s7_s5_force_pdf_f0")
+    w(f"![S7 vs S5 over f0]({p})\n")
+w("## Fig. 8: S6, pdf of particle pressures over p0\n")
+w("Paper: symmetric, peaked at 0, exponential sides.\n")
+if data.get("s6"):
+    pr = data["s6"]["pressure"]
+    peak = pdf_peak("s6", "S6", "pressure_pdf")
+    w(f"Ours: mean p/p0 = {pr['mean'] / pr['scale']:.3f}, standard deviation "
+      f"{pr['std'] / pr['scale']:.3f} p0; {100 * pr['positive_fraction']:.1f}% positive, "
+      f"{100 * pr['negative_fraction']:.1f}% negative; the pdf is largest at p/p0 = {peak:.3f}.\n")
+    p = fig("s6", "pressure_pdf", "fig8_s6_pressure_pdf")
+    w(f"![S6 pressure pdf]({p})\n")
+w("## Fig. 9: S6, bi-percolation of positive and negative pressures\n")
+w("Paper: particles of positive and of negative pressure form two separate phases, each "
+  "percolating through the sample, filamentary, with weak pressures at the interface.\n")
+for s in ["s6", "s7"]:
+    if not data.get(s):
+        continue
+    pc = data[s]["percolation"]
+    for name, ph in [("positive", pc["positive"]), ("negative", pc["negative"])]:
+        w(f"- {s.upper()}, {name} phase: {100 * ph['fraction']:.1f}% of the particles in "
+          f"{ph['clusters']} clusters; the largest holds {100 * ph['largest_fraction']:.1f}% of the phase "
+          f"and spans {spans(ph['spans'])}; mean p/p0 {ph['mean_pressure_interface']:.3f} at the "
+          f"interface against {ph['mean_pressure_bulk']:.3f} in the bulk.")
+    w(f"- {s.upper()}: {100 * pc['interface_fraction']:.1f}% of the particles touch the other phase.")
+    mix = ", ".join(f"{mix_range(r)}: {num3(r['mean_abs_pressure'])}" for r in pc["by_mixing"])
+    w(f"- {s.upper()}: mean |p|/p0 by the share of a particle's contacts leading to the other "
+      f"sign: {mix}.\n")
+p = fig("s6", "S6_pressure_sign", "fig9_s6_pressure_sign") if load("s6") else None
+if p:
+    w(f"![S6 pressure signs]({p})\n")
+w("## The analyses\n")
+w(f"Each sample's full report (every table, every figure in SVG and PNG) is in "
+  f"`{root}/analysis/<sample>/report.md` after a run of the script; the overlays in "
+  f"`{root}/analysis/s1-s4`, `s7-s5`, `s6-s7` when both samples exist.\n")
+with open(report, "w") as f:
+    f.write("\n".join(out) + "\n")
