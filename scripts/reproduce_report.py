@@ -139,6 +139,49 @@ def missing(*names):
     return f"**{' and '.join(m)} missing** (contact dynamics has not landed): " if m else ""
 
 
+# Against the paper, in one table: the paper's figure, ours, and whether ours falls within the
+# stated tolerance (a tolerance is a judgement: it says how close "the same" is taken to be).
+w("## Against the paper\n")
+w("| figure | quantity | paper | ours | within |")
+w("|---|---|---|---|---|")
+
+
+def row(figure, quantity, paper, ours, ok, tol):
+    w(f"| {figure} | {quantity} | {paper} | {ours} | {'yes' if ok else '**no**'} ({tol}) |")
+
+
+for s in ["s4", "s5"]:
+    d = data.get(s)
+    if d and d["forces"]["beta"]:
+        b = d["forces"]["beta"]["rate"]
+        row("2", f"{s.upper()}: β", "≈ 1.4", f"{b:.2f}", abs(b - 1.4) <= 0.15, "± 0.15")
+        f = d["forces"]["below_mean_fraction"]
+        row("2", f"{s.upper()}: forces below the mean", "> 60%", f"{100 * f:.1f}%", f > 0.6, "> 60%")
+        p0 = d["forces"]["pdf_at_zero"]
+        row("2", f"{s.upper()}: pdf at zero force", "finite, > 0", f"{p0:.2f}", p0 > 0, "> 0")
+if data.get("s6"):
+    c = data["s6"]["coordination"]
+    row("S6", "bond coordination z", "≈ 6.1", f"{c['z']:.2f}", abs(c["z"] - 6.1) <= 0.6, "± 10%")
+    row("S6", "compressive / tensile bonds", "2.97 / 3.13",
+        f"{c['z_compressive']:.2f} / {c['z_tensile']:.2f}",
+        abs(c["z_compressive"] - 2.97) <= 0.3 and abs(c["z_tensile"] - 3.13) <= 0.31, "± 10% each")
+    wf = data["s6"]["wet_forces"]
+    for side in ["compressive", "tensile"]:
+        a = wf[f"alpha_{side}"]
+        if a:
+            row("6", f"S6: αw, {side}", "≈ 4", f"{a['rate']:.2f}", abs(a["rate"] - 4) <= 1, "± 1")
+    row("6", "S6: largest compressive fn/f0", "≈ 2", f"{wf['max']:.2f}", abs(wf["max"] - 2) <= 1, "± 1")
+    row("6", "S6: smallest fn/f0 (the cut)", "−1", f"{wf['min']:.3f}", wf["min"] >= -1.0, "≥ −1")
+    pc = data["s6"]["percolation"]
+    for name in ["positive", "negative"]:
+        sp = pc[name]["spans"]
+        row("9", f"S6: largest {name} cluster spans x, y, z", "yes", spans(sp), all(sp), "all three")
+if data.get("s7"):
+    s7 = data["s7"]
+    r = s7["stress"]["particle_sum_pressure"] / s7["wet_forces"]["p0"]
+    row("7", "S7: pm/p0", "≈ 0.5", f"{r:.2f}", abs(r - 0.5) <= 0.1, "± 0.1")
+w("")
+
 # Fig. 2: S1 vs S4
 w("## Fig. 2: S1 (CD) vs S4 (MD), pdf of fn/<fn>\n")
 w("Paper: exponential fall-off of the strong forces with β ≈ 1.4 for both; a small peak just "

@@ -485,6 +485,35 @@ mod tests {
     }
 
     #[test]
+    fn a_file_without_contacts_gives_empty_statistics_not_a_panic() {
+        // a loose packing before compaction: no contact, no stress
+        let mut st = lattice(3, 0.5e-3, 1e-6, 1.0);
+        st.contacts = ContactRows::default();
+        for (s, p) in st
+            .particles
+            .stress
+            .iter_mut()
+            .zip(&mut st.particles.pressure)
+        {
+            *s = [0.0; 9];
+            *p = 0.0;
+        }
+        st.meta.periodic = [false; 3];
+        let a = analyze(Sample::from_state(st, std::path::Path::new("loose.h5"), "loose").unwrap());
+        let s = &a.summary;
+        assert_eq!(s.coordination.z, 0.0);
+        assert_eq!(s.coordination.rattlers, 27);
+        assert!(s.forces.beta.is_none() && s.forces.weak_power.is_none());
+        assert_eq!(s.percolation.zero, 27);
+        assert_eq!(s.percolation.positive.largest, 0);
+        // the JSON has nulls where a number does not exist, and parses
+        let json = serde_json::to_string(s).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        assert!(v["forces"]["beta"].is_null());
+        assert!(v["forces"]["mean_compressive"].is_null());
+    }
+
+    #[test]
     fn cutting_the_wrapping_bonds_stops_the_percolation_along_that_axis() {
         // remove the contacts that close the lattice through the x boundary
         let (n, r, delta, f) = (4, 0.5e-3, 1e-6, 2f64.powi(-9));
