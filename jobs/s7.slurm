@@ -37,3 +37,5 @@ start=$(date +%s)
 srun --ntasks="$tasks" --cpus-per-task="$threads" --cpu-bind=cores \
     "$bin" --threads "$threads" --out "$out" inputs/s7.in
 echo "whole run: $(($(date +%s) - start)) s; results in $out/ (final.h5, stage-<k>.h5, log.txt)"
+# the statistics and figures (serial, a fraction of a second): docs/analysis.md
+"$bin" analyze "$out/stage-3.h5" "$out/final.h5" --labels S6,S7 --out "$out/analysis"

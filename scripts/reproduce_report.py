@@ -21,14 +21,16 @@ root, inputs, report, figs = sys.argv[1:5]
 samples = ["s1", "s2", "s3", "s4", "s5", "s6", "s7"]
 method = {"s1": "CD", "s2": "CD", "s3": "CD", "s4": "MD", "s5": "MD", "s6": "MD", "s7": "MD"}
 what = {
-    "s1": "20,000 dry spheres, isotropic 100 Pa",
-    "s2": "20,000 dry spheres, triaxial from S1",
-    "s3": "20,000 dry polyhedra, isotropic 100 Pa",
-    "s4": "8,000 dry spheres, isotropic \"0 Pa\"",
-    "s5": "8,000 dry spheres, isotropic 100 Pa",
-    "s6": "8,000 wet spheres, unconfined (pm = 0)",
-    "s7": "8,000 wet spheres, isotropic 100 Pa",
+    "s1": "dry spheres, isotropic 100 Pa",
+    "s2": "dry spheres, triaxial from S1",
+    "s3": "dry polyhedra, isotropic 100 Pa",
+    "s4": "dry spheres, isotropic \"0 Pa\"",
+    "s5": "dry spheres, isotropic 100 Pa",
+    "s6": "wet spheres, unconfined (pm = 0)",
+    "s7": "wet spheres, isotropic 100 Pa",
 }
+
+paper_n = {s: ("20,000" if method[s] == "CD" else "8,000") for s in samples}
 
 
 def load(name):
@@ -111,24 +113,24 @@ w(f"Written by `scripts/reproduce` on {datetime.date.today().isoformat()} (commi
   "`mpirun.mpich -np N granmpi`, measured by the script (wall clock, and the CPU time of all "
   "ranks).\n")
 w("## The samples\n")
-w("| sample | method | what | status | ranks × threads | run time (wall) | CPU time | stage, converged | ν | z | p (Pa) |")
-w("|---|---|---|---|---|---|---|---|---|---|---|")
+w("| sample | method | what | particles (paper's) | status | ranks × threads | run time (wall) | CPU time | stage, converged | ν | z | p (Pa) |")
+w("|---|---|---|---|---|---|---|---|---|---|---|---|")
 for s in samples:
     if not exists[s]:
-        w(f"| {s.upper()} | {method[s]} | {what[s]} | **missing**: `{inputs}/{s}.in` does not exist yet "
+        w(f"| {s.upper()} | {method[s]} | {what[s]} | ({paper_n[s]}) | **missing**: `{inputs}/{s}.in` does not exist yet "
           f"({'contact dynamics' if method[s] == 'CD' else 'its method'} has not landed) | | | | | | | |")
         continue
     d = data[s]
     t = times(s)
     if d is None:
-        w(f"| {s.upper()} | {method[s]} | {what[s]} | not analysed | | | | | | | |")
+        w(f"| {s.upper()} | {method[s]} | {what[s]} | ({paper_n[s]}) | not analysed | | | | | | | |")
         continue
     with open(os.path.join(inputs, s + ".in")) as f:
         current = f.read()
     status = ("run and analysed" if d["input"] == current else
               f"**stale**: run from an input that differs from today's `{inputs}/{s}.in`")
     tt = ("–", "–", "–") if t is None else (f"{t[2]} × {t[3]}", f"{t[0]:.0f} s", f"{t[1]:.0f} s")
-    w(f"| {s.upper()} | {method[s]} | {what[s]} | {status} | {tt[0]} | {tt[1]} | {tt[2]} | "
+    w(f"| {s.upper()} | {method[s]} | {what[s]} | {d['particles']:,} ({paper_n[s]}) | {status} | {tt[0]} | {tt[1]} | {tt[2]} | "
       f"{d['stage']}, {'yes' if d['converged'] else 'no'} | {d['solid_fraction']:.4f} | "
       f"{d['coordination']['z']:.3f} | {d['stress']['particle_sum_pressure']:.2f} |")
 w("")
@@ -283,8 +285,8 @@ for s in ["s6", "s7"]:
     for name, ph in [("positive", pc["positive"]), ("negative", pc["negative"])]:
         w(f"- {s.upper()}, {name} phase: {100 * ph['fraction']:.1f}% of the particles in "
           f"{ph['clusters']} clusters; the largest holds {100 * ph['largest_fraction']:.1f}% of the phase "
-          f"and spans {spans(ph['spans'])}; mean p/p0 {ph['mean_pressure_interface']:.3f} at the "
-          f"interface against {ph['mean_pressure_bulk']:.3f} in the bulk.")
+          f"and spans {spans(ph['spans'])}; mean p/p0 {num3(ph['mean_pressure_interface'])} at the "
+          f"interface against {num3(ph['mean_pressure_bulk'])} in the bulk.")
     w(f"- {s.upper()}: {100 * pc['interface_fraction']:.1f}% of the particles touch the other phase.")
     mix = ", ".join(f"{mix_range(r)}: {num3(r['mean_abs_pressure'])}" for r in pc["by_mixing"])
     w(f"- {s.upper()}: mean |p|/p0 by the share of a particle's contacts leading to the other "
