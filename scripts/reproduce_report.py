@@ -172,13 +172,14 @@ if data.get("s6"):
         a = wf[f"alpha_{side}"]
         if a:
             row("6", f"S6: αw, {side}", "≈ 4", f"{a['rate']:.2f}", abs(a["rate"] - 4) <= 1, "± 1")
-    row("6", "S6: largest compressive fn/f0", "≈ 2", f"{wf['max']:.2f}", abs(wf["max"] - 2) <= 1, "± 1")
-    row("6", "S6: smallest fn/f0 (the cut)", "−1", f"{wf['min']:.3f}", wf["min"] >= -1.0, "≥ −1")
+    if wf["max"] is not None:
+        row("6", "S6: largest compressive fn/f0", "≈ 2", f"{wf['max']:.2f}", abs(wf["max"] - 2) <= 1, "± 1")
+        row("6", "S6: smallest fn/f0 (the cut)", "−1", f"{wf['min']:.3f}", wf["min"] >= -1.0, "≥ −1")
     pc = data["s6"]["percolation"]
     for name in ["positive", "negative"]:
         sp = pc[name]["spans"]
         row("9", f"S6: largest {name} cluster spans x, y, z", "yes", spans(sp), all(sp), "all three")
-if data.get("s7"):
+if data.get("s7") and data["s7"]["wet_forces"]:
     s7 = data["s7"]
     r = s7["stress"]["particle_sum_pressure"] / s7["wet_forces"]["p0"]
     row("7", "S7: pm/p0", "≈ 0.5", f"{r:.2f}", abs(r - 0.5) <= 0.1, "± 0.1")
@@ -196,7 +197,7 @@ for s in ["s1", "s4", "s5"]:
         chi = "–" if chi is None else f"{chi:.2f}"
         rows.append(f"| {s.upper()} | {fit(f['beta'])} (fn ≥ <fn>, χ²/dof {chi}) | "
                     f"{100 * f['below_mean_fraction']:.1f}% | {f['pdf_at_zero']:.3f} ± {f['pdf_at_zero_error']:.3f} | "
-                    f"{f['peak']:.2f} | {f['max']:.2f} |")
+                    f"{num3(f['peak'])} | {num3(f['max'])} |")
 if rows:
     w(missing("s1") + "S4 alone for now.")
     w("\n| sample | β | below the mean | P(0) | pdf largest at | largest fn/<fn> |\n|---|---|---|---|---|---|")
@@ -246,7 +247,7 @@ if data.get("s6"):
     peak = pdf_peak("s6", "S6", "force_pdf_f0")
     w(f"Ours: αw = {fit(wf['alpha_compressive'])} (compressive side), "
       f"{fit(wf['alpha_tensile'])} (tensile side, fitted on [0, 1] with the cut); fn/f0 from "
-      f"{wf['min']:.3f} to {wf['max']:.3f}; the pdf is largest at fn/f0 = {peak:.3f} "
+      f"{num3(wf['min'])} to {num3(wf['max'])}; the pdf is largest at fn/f0 = {peak:.3f} "
       f"(f0 = {wf['f0']:.4e} N, p0 = {wf['p0']:.2f} Pa).\n")
     p = fig("s6", "force_pdf_f0", "fig6_s6_force_pdf_f0")
     w(f"![S6 pdf of fn/f0]({p})\n")
@@ -254,11 +255,11 @@ w("## Fig. 7: S7 vs S5, both over f0\n")
 w("Paper: the symmetry is broken; the compressive exponent is close to the dry sample's; a "
   "peak at zero force. Also pm/p0 ≈ 0.5.\n")
 ov = load("s7-s5")
-if ov and ov.get("overlay"):
+if ov and ov.get("overlay") and data.get("s7") and data["s7"]["wet_forces"]:
     o = ov["overlay"]
     for f in o["over_f0"]:
         w(f"- {f['label']} over the f0 of {o['reference']}: compressive α = {fit(f['alpha_compressive'])}, "
-          f"largest fn/f0 = {f['max']:.2f}")
+          f"largest fn/f0 = {num3(f['max'])}")
     s7 = data["s7"]
     w(f"- S7 tensile side: αw = {fit(s7['wet_forces']['alpha_tensile'])}; "
       f"pm/p0 = {s7['stress']['particle_sum_pressure'] / s7['wet_forces']['p0']:.2f} "

@@ -9,6 +9,7 @@
 
 pub mod analysis;
 pub mod app;
+pub mod cd;
 pub mod config;
 pub mod domain;
 pub mod exact;

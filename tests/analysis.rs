@@ -280,6 +280,40 @@ fn files_that_are_not_granmpi_results_get_a_clear_error() {
         &out,
         &["--labels", "2 labels for 1 files"],
     );
+    // an output directory that is not an earlier analysis (here: the run's own directory,
+    // holding the input) is refused, and nothing in it is touched
+    let run_dir = dry.parent().unwrap();
+    let before: Vec<_> = std::fs::read_dir(run_dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    let o = analyze(&[dry.as_os_str(), "--out".as_ref(), run_dir.as_os_str()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("is not an analysis directory"),
+        "{}",
+        text(&o.stderr)
+    );
+    let after: Vec<_> = std::fs::read_dir(run_dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(before, after);
+    assert!(dry.is_file());
+    // an earlier analysis is replaced whole
+    let first = dir.path().join("first");
+    assert!(
+        analyze(&[dry.as_os_str(), "--out".as_ref(), first.as_os_str()])
+            .status
+            .success()
+    );
+    std::fs::write(first.join("stale.txt"), "from before").unwrap();
+    assert!(
+        analyze(&[dry.as_os_str(), "--out".as_ref(), first.as_os_str()])
+            .status
+            .success()
+    );
+    assert!(!first.join("stale.txt").exists() && first.join("report.md").is_file());
     // a good file next to a bad one: nothing is written either
     refused(
         &[

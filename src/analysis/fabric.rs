@@ -1,14 +1,16 @@
 //! Anisotropy of the contact network: the fabric tensor and the force anisotropies
 //! (Rothenburg & Bathurst 1989; in 3D as in Azéma, Radjai and co-workers).
 //!
-//! Over the force-carrying particle–particle contacts, unit normals `n`, signed normal
-//! forces `fn`, tangential forces `ft`, `<fn>` their mean:
+//! Over a set of contacts whose normal forces have one sign (the compressive contacts; in
+//! a wet file the tensile bonds are a second set), unit normals `n`, normal forces `fn`,
+//! tangential forces `ft`, `<fn>` their mean:
 //! - fabric `φ = <n ⊗ n>`, `a_c = (5/2)(φ₁ − φ₃)` (eigenvalues, largest first), the
 //!   amplitude of `P(n) = (1 + a_c (3 cos²θ − 1)) / 4π` about the major direction;
 //! - normal forces `χn = <fn n ⊗ n> / <fn>`, `a_c + a_n = (5/2)(χn₁ − χn₃)`;
 //! - all forces `χ = sym <(fn n − ft) ⊗ n> / <fn>` (ft as stored: on i, while `fn n` points
 //!   from i to j, so the force of i on j is `fn n − ft`), `a_c + a_n + a_t = (5/2)(χ₁ − χ₃)`;
-//! - then `q/p ≈ (2/5)(a_c + a_n + a_t)` for an axisymmetric state.
+//! - then, since `σ ≈ 3p χ` (χ has unit trace), `q/p ≈ (6/5)(a_c + a_n + a_t)` with
+//!   `q = σ₁ − σ₃` and `p = tr σ / 3` (the often quoted 2/5 is for `q = (σ₁ − σ₃)/3`).
 //!
 //! The mean force by direction is tabulated against the angle to the major principal
 //! direction of the macroscopic stress.
@@ -31,7 +33,7 @@ pub struct Anisotropy {
     pub a_n: f64,
     /// Tangential-force anisotropy a_t.
     pub a_t: f64,
-    /// (2/5)(a_c + a_n + a_t).
+    /// (6/5)(a_c + a_n + a_t), the estimate of q/p with q = σ₁ − σ₃.
     pub q_over_p_estimate: f64,
     /// Contacts used.
     pub contacts: usize,
@@ -95,7 +97,7 @@ pub fn anisotropy(normal: &[[f64; 3]], fnormal: &[f64], ft: &[[f64; 3]]) -> Anis
         a_c,
         a_n,
         a_t,
-        q_over_p_estimate: 0.4 * (a_c + a_n + a_t),
+        q_over_p_estimate: 1.2 * (a_c + a_n + a_t),
         contacts: normal.len(),
     }
 }

@@ -163,9 +163,11 @@ pub struct Summary {
     pub pressure: Pressures,
     /// Bi-percolation.
     pub percolation: Percolation,
-    /// Anisotropy.
+    /// Anisotropy of the compressive contacts.
     pub anisotropy: Anisotropy,
-    /// Mean force by direction (to the major stress direction).
+    /// Anisotropy of the tensile bonds (wet files).
+    pub anisotropy_tensile: Option<Anisotropy>,
+    /// Mean compressive force by direction (to the major stress direction).
     pub direction: Vec<DirectionRow>,
     /// The input the run was made from (stored in the file).
     pub input: String,
@@ -345,9 +347,24 @@ pub fn analyze(sample: Sample) -> Analysis {
     };
     let percolation =
         network::percolation(&s.pressure, &s.position, &s.radius, &s.edges, &span, scale);
-    let anisotropy = fabric::anisotropy(&s.normal, &s.fnormal, &s.ft);
+    let subset = |keep: &dyn Fn(f64) -> bool| {
+        let k: Vec<usize> = (0..s.fnormal.len())
+            .filter(|&c| keep(s.fnormal[c]))
+            .collect();
+        (
+            k.iter().map(|&c| s.normal[c]).collect::<Vec<_>>(),
+            k.iter().map(|&c| s.fnormal[c]).collect::<Vec<_>>(),
+            k.iter().map(|&c| s.ft[c]).collect::<Vec<_>>(),
+        )
+    };
+    let (cn, cf, ct) = subset(&|f| f > 0.0);
+    let anisotropy = fabric::anisotropy(&cn, &cf, &ct);
+    let anisotropy_tensile = s.wet().then(|| {
+        let (tn, tf, tt) = subset(&|f| f < 0.0);
+        fabric::anisotropy(&tn, &tf, &tt)
+    });
     let (_, major) = fabric::eigen(&mat(&sum));
-    let direction = fabric::by_direction(&s.normal, &s.fnormal, major, DIRECTION_BINS);
+    let direction = fabric::by_direction(&cn, &cf, major, DIRECTION_BINS);
     let summary = Summary {
         label: s.label.clone(),
         file: s.path.display().to_string(),
@@ -367,6 +384,7 @@ pub fn analyze(sample: Sample) -> Analysis {
         pressure,
         percolation,
         anisotropy,
+        anisotropy_tensile,
         direction,
         input: s.meta.input.clone(),
     };

@@ -145,6 +145,8 @@ pub fn linear(x: &[f64], h: f64) -> Pdf {
         counts[k] += 1;
     }
     let edges_fine: Vec<f64> = (0..=nb).map(|k| (k0 + k as i64) as f64 * h).collect();
+    // the index of the fine bin starting at zero: no merged bin straddles it
+    let zero = (-k0).clamp(0, nb as i64) as usize;
     // merge outwards from the mode
     let mode = (0..nb)
         .max_by_key(|&k| (counts[k], std::cmp::Reverse(k)))
@@ -157,6 +159,9 @@ pub fn linear(x: &[f64], h: f64) -> Pdf {
         while k < nb && c < MIN_TAIL_COUNT {
             c += counts[k];
             k += 1;
+            if k == zero {
+                break;
+            }
         }
         right.push((start, k, c));
     }
@@ -168,6 +173,9 @@ pub fn linear(x: &[f64], h: f64) -> Pdf {
         while k >= 0 && c < MIN_TAIL_COUNT {
             c += counts[k as usize];
             k -= 1;
+            if k + 1 == zero as i64 {
+                break;
+            }
         }
         left.push(((k + 1) as usize, end, c));
     }
@@ -287,9 +295,18 @@ pub fn exponential_fit(x: &[f64], a: f64, b: f64, pdf: Option<&Pdf>) -> Option<E
     } else {
         1.0 / mean
     };
+    // Fisher information of one value: the variance of x under the truncated density,
+    // 1/β² − L² e^{−t} / (1 − e^{−t})², t = βL (written with e^{−t} so that a large t does
+    // not overflow; its series L²/12 (1 − t²/20) for a small t, where the difference
+    // cancels)
     let info = if l.is_finite() {
         let t = rate * l;
-        1.0 / (rate * rate) - l * l * t.exp() / (t.exp_m1() * t.exp_m1())
+        if t < 1e-2 {
+            l * l / 12.0 * (1.0 - t * t / 20.0)
+        } else {
+            let e = (-t).exp();
+            1.0 / (rate * rate) - l * l * e / ((1.0 - e) * (1.0 - e))
+        }
     } else {
         1.0 / (rate * rate)
     };
@@ -334,7 +351,8 @@ fn chi2(p: &Pdf, rate: f64, a: f64, b: f64, m: f64, n: f64) -> f64 {
     if bins < 3 {
         return f64::NAN;
     }
-    s / (bins - 1) as f64
+    // the count in the range and the rate are both taken from the data: two constraints
+    s / (bins - 2) as f64
 }
 
 /// A power-law fit `P ∝ x^(−exponent)`.
@@ -454,6 +472,44 @@ mod tests {
         // the value at zero of exp(-x) is 1
         let (p0, e0) = p.at(0.0).unwrap();
         assert!((p0 - 1.0).abs() < 3.0 * e0 + 0.5 * h, "P(0) = {p0} ± {e0}");
+    }
+
+    #[test]
+    fn merged_tail_bins_never_straddle_zero() {
+        // h = 0.1: 4 values in [-0.1, 0), 6 in [0, 0.1), 12 in [0.1, 0.2), 30 at the mode
+        // [0.2, 0.3)
+        let mut x = vec![-0.05; 4];
+        x.extend(vec![0.05; 6]);
+        x.extend(vec![0.15; 12]);
+        x.extend(vec![0.25; 30]);
+        let p = linear(&x, 0.1);
+        assert!(p.edges.contains(&0.0), "{:?}", p.edges);
+        let (d, _) = p.at(-0.05).unwrap();
+        assert!((d * 52.0 * 0.1 - 4.0).abs() < 1e-9, "{:?}", p);
+        assert_eq!(p.counts.iter().sum::<u64>(), 52);
+        // a wide signed sample: zero stays an edge whatever the merging
+        let mut rng = Pcg64::seed_from_u64(9);
+        let y: Vec<f64> = (0..3000).map(|_| rng.random::<f64>() * 3.0 - 0.3).collect();
+        let p = linear(&y, bin_width(&y));
+        assert!(p.edges.contains(&0.0), "{:?}", p.edges);
+    }
+
+    #[test]
+    fn truncated_fits_stay_finite_at_extreme_rates() {
+        // a very steep density on a long range (βL ≫ 709)
+        let steep = exponential_sample(50.0, 10_000, 4);
+        let f = exponential_fit(&steep, 0.0, 100.0, None).unwrap();
+        assert!(
+            f.error.is_finite() && (f.rate - 50.0).abs() < 3.0 * f.error,
+            "{f:?}"
+        );
+        // a nearly flat one (βL ≪ 1): a finite, positive error
+        let flat: Vec<f64> = (0..10_000)
+            .map(|k| (k as f64 + 0.5) / 10_000.0 * (1.0 - 1e-4 * (k as f64 / 10_000.0)))
+            .collect();
+        if let Some(f) = exponential_fit(&flat, 0.0, 1.0, None) {
+            assert!(f.error.is_finite() && f.error > 0.0, "{f:?}");
+        }
     }
 
     #[test]

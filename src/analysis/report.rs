@@ -103,6 +103,7 @@ pub fn run(req: &Request) -> Result<(PathBuf, Vec<String>), AnalysisError> {
             .unwrap_or(Path::new("."))
             .join("analysis")
     });
+    check_out(&out, &req.files)?;
     write_all(&analyses, &out)?;
     Ok((out, analyses.iter().map(headline).collect()))
 }
@@ -142,6 +143,38 @@ pub fn headline(a: &Analysis) -> String {
     l
 }
 
+/// The file an analysis directory carries, so that only an earlier analysis is replaced.
+pub const MARKER: &str = ".granmpi-analysis";
+
+/// Refuses an output directory that exists and is not an earlier analysis (it could be a
+/// run's directory, or hold the inputs): replacing it would delete what is in it.
+fn check_out(out: &Path, files: &[PathBuf]) -> Result<(), AnalysisError> {
+    if !out.exists() {
+        return Ok(());
+    }
+    let what = format!("--out {}", out.display());
+    if !out.is_dir() || !out.join(MARKER).is_file() {
+        return Err(AnalysisError::input(
+            what,
+            format!(
+                "exists and is not an analysis directory (no {MARKER} in it); an analysis replaces its whole output directory, so give a new directory or an earlier analysis's"
+            ),
+        ));
+    }
+    let dir = out
+        .canonicalize()
+        .map_err(|e| AnalysisError::input(&what, e.to_string()))?;
+    for f in files {
+        if f.canonicalize().is_ok_and(|c| c.starts_with(&dir)) {
+            return Err(AnalysisError::input(
+                what,
+                format!("holds the input {}: it would be deleted", f.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Writes every output of `analyses` into `out`, whole or not at all.
 pub fn write_all(analyses: &[Analysis], out: &Path) -> Result<(), AnalysisError> {
     let name = out
@@ -161,10 +194,22 @@ pub fn write_all(analyses: &[Analysis], out: &Path) -> Result<(), AnalysisError>
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(e);
     }
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| AnalysisError::output(out, e))?;
+    // the earlier analysis is moved aside first and deleted only once the new one is in place
+    let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+    let had_old = out.exists();
+    if had_old {
+        std::fs::rename(out, &old).map_err(|e| AnalysisError::output(out, e))?;
     }
-    std::fs::rename(&tmp, out).map_err(|e| AnalysisError::output(out, e))?;
+    if let Err(e) = std::fs::rename(&tmp, out) {
+        if had_old {
+            let _ = std::fs::rename(&old, out);
+        }
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(AnalysisError::output(out, e));
+    }
+    if had_old {
+        let _ = std::fs::remove_dir_all(&old);
+    }
     Ok(())
 }
 
@@ -248,7 +293,7 @@ fn opt(f: &Option<ExpFit>) -> String {
                 "–".into()
             }
         ),
-        None => "– (too few values)".into(),
+        None => "– (no fit: fewer than 3 values, or a density that rises over the range)".into(),
     }
 }
 
@@ -329,6 +374,10 @@ struct Json<'a> {
 }
 
 fn write_into(all: &[Analysis], dir: &Path) -> Result<(), AnalysisError> {
+    write_file(
+        &dir.join(MARKER),
+        "written by granmpi analyze: the next analysis into this directory replaces it whole\n",
+    )?;
     let over = overlay(all);
     let json = serde_json::to_string_pretty(&Json {
         samples: all.iter().map(|a| &a.summary).collect(),
@@ -743,7 +792,7 @@ fn markdown(
     let _ = writeln!(m, "\n## Particle stresses\n");
     let _ = writeln!(
         m,
-        "σ_i = (1/V_i) Σ f ⊗ r with V_i = π d_i³/(6ν) (compression positive). The check: Σ V_i σ_i / V against the stress on the walls, per axis (relative difference over max(|wall stress|, mean |p_i|)).\n"
+        "σ_i = −(1/V_i) Σ f ⊗ r, f the force on i at a contact, r from its centre to the contact point, V_i = π d_i³/(6ν) (compression positive). The check: Σ V_i σ_i / V against the stress on the walls, per axis (relative difference over max(|wall stress|, mean |p_i|)).\n"
     );
     header(
         &mut m,
@@ -878,33 +927,45 @@ fn markdown(
         let _ = writeln!(m);
     }
     let _ = writeln!(m, "\n## Anisotropy\n");
+    let _ = writeln!(
+        m,
+        "Over the compressive contacts (and, in wet files, the tensile bonds apart), each set over its own mean force. q = σ₁ − σ₃, p = tr σ / 3.\n"
+    );
     header(
         &mut m,
         &[
             "label",
+            "network",
             "fabric eigenvalues",
             "a_c",
             "a_n",
             "a_t",
-            "(2/5)(a_c+a_n+a_t)",
+            "(6/5)(a_c+a_n+a_t)",
             "q/p of Σ V_i σ_i / V",
         ],
     );
     for a in all {
-        let f = &a.summary.anisotropy;
-        let _ = writeln!(
-            m,
-            "| {} | {:.4}, {:.4}, {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
-            a.summary.label,
-            f.fabric_eigenvalues[0],
-            f.fabric_eigenvalues[1],
-            f.fabric_eigenvalues[2],
-            f.a_c,
-            f.a_n,
-            f.a_t,
-            f.q_over_p_estimate,
-            a.summary.stress.q_over_p
-        );
+        let sets = [
+            ("compressive", Some(&a.summary.anisotropy)),
+            ("tensile", a.summary.anisotropy_tensile.as_ref()),
+        ];
+        for (name, f) in sets {
+            let Some(f) = f else { continue };
+            let _ = writeln!(
+                m,
+                "| {} | {name} ({} contacts) | {:.4}, {:.4}, {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+                a.summary.label,
+                f.contacts,
+                f.fabric_eigenvalues[0],
+                f.fabric_eigenvalues[1],
+                f.fabric_eigenvalues[2],
+                f.a_c,
+                f.a_n,
+                f.a_t,
+                f.q_over_p_estimate,
+                a.summary.stress.q_over_p
+            );
+        }
     }
     let _ = writeln!(m, "\n## Figures\n");
     for f in figs {

@@ -1,0 +1,87 @@
+//! The reference CD workload (inputs/bench/README.md): one Moreau–Jean step of the jammed
+//! 8,000-sphere packing, cold-started, solved by nonlinear Gauss–Seidel to a natural-map
+//! residual of 1e-4 and of 1e-6 (at most 10,000 sweeps). Prints the sweeps, the time, the
+//! contact-iterations per second, the contacts carrying load and the sum of the normal
+//! impulses, beside the reference library's figures. Run with `cargo bench --bench cd_step`.
+
+use std::time::Instant;
+
+use granmpi::cd::nlgs::{self, Bodies, Contact, Settings, Velocities};
+use granmpi::io::csv;
+use granmpi::particles::V3;
+
+fn main() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let path = std::path::Path::new(root).join("inputs/bench/dense-8000.csv");
+    let p = csv::read(&path).expect("the reference packing");
+    let (lo, hi) = (0.004195478913386721, 0.033161021511613285);
+    let len = hi - lo;
+    let n = p.radius.len();
+    let centre = V3::repeat(0.5 * (lo + hi));
+    let mean_d = 2.0 * p.radius.iter().sum::<f64>() / n as f64;
+    let alert = 1e-3 * mean_d;
+    let mut bodies = Bodies::default();
+    for i in 0..n {
+        let m = p.density[i] * 4.0 / 3.0 * std::f64::consts::PI * p.radius[i].powi(3);
+        bodies.inv_mass.push(1.0 / m);
+        bodies
+            .inv_inertia
+            .push(1.0 / (0.4 * m * p.radius[i] * p.radius[i]));
+    }
+    // contacts: every pair closer than the alert distance, periodic images included
+    let mut contacts = Vec::new();
+    for a in 0..n {
+        for b in a + 1..n {
+            let mut d = p.x[b] - p.x[a];
+            for k in 0..3 {
+                d[k] -= len * (d[k] / len).round();
+            }
+            let dist = d.norm();
+            let gap = dist - p.radius[a] - p.radius[b];
+            if gap < alert {
+                contacts.push(Contact::new(
+                    a as u32,
+                    b as u32,
+                    d / dist,
+                    p.radius[a] + 0.5 * gap,
+                    p.radius[b] + 0.5 * gap,
+                    0.4,
+                    0.0,
+                ));
+            }
+        }
+    }
+    let free = Velocities {
+        v: (0..n).map(|i| p.v[i] - (p.x[i] - centre)).collect(),
+        w: p.w.clone(),
+    };
+    println!(
+        "reference CD step: {n} spheres, {} contacts (alert {:.4e} m), mu 0.4, cold start",
+        contacts.len(),
+        alert
+    );
+    println!("| tolerance | sweeps | converged | residual | time (s) | contact-iterations/s | loaded contacts | sum r_n (N s) |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for tol in [1e-4, 1e-6] {
+        let mut vel = free.clone();
+        let mut r = vec![[0.0; 3]; contacts.len()];
+        let s = Settings {
+            tolerance: tol,
+            max_sweeps: 10_000,
+            check_every: 10,
+        };
+        let t = Instant::now();
+        let rep = nlgs::solve(&bodies, &mut vel, &contacts, &mut r, &s);
+        let secs = t.elapsed().as_secs_f64();
+        let loaded = r.iter().filter(|r| r[0] > 0.0).count();
+        let sum: f64 = r.iter().map(|r| r[0]).sum();
+        println!(
+            "| {tol:e} | {} | {} | {:.3e} | {secs:.2} | {:.2} M | {loaded} | {sum:.4e} |",
+            rep.sweeps,
+            rep.converged,
+            rep.residual,
+            (contacts.len() * rep.sweeps) as f64 / secs / 1e6
+        );
+    }
+    println!("reference library (Siconos 4.x fc3d_nsgs, one core): 1e-4 in 4,187 sweeps, 31.6 s, 3.0 M contact-iterations/s, about 20,950 loaded contacts, sum r_n 6.105e-3 N s (6.143e-3 after 10,000 sweeps); 1e-6 not reached in 10,000 sweeps");
+}

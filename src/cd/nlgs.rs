@@ -1,0 +1,459 @@
+//! Nonlinear Gauss–Seidel over the contacts of one Moreau–Jean step (physics.md §2).
+//!
+//! The body velocities are kept equal to `v_free + M⁻¹ Σ H_α r_α` throughout: a contact
+//! reads the current velocities of its two bodies, removes its own impulse to get `q`,
+//! solves its local problem exactly (`local::solve`) and writes the change of its impulse
+//! back into the velocities. A sweep visits the contacts in list order, so the result is
+//! the same bits on every run. The impulses given on entry are the warm start.
+//!
+//! **Convergence** (both inputs): the natural-map residual `‖r − P_K(r − û)‖₂ / ‖q_free‖₂`
+//! over all contacts (û: De Saxcé's modified velocity, q_free the local velocities of the
+//! free motion), evaluated every `check_every` sweeps (it costs one pass over the contacts);
+//! the step has converged when it is at most `tolerance`. The relative change of the
+//! impulses over the last sweep, `Σ|Δr| / Σ|r|`, is reported beside it. Reaching
+//! `max_sweeps` first is reported as not converged, never accepted silently.
+
+use super::local;
+use crate::particles::V3;
+
+/// Marks a contact's second body as a fixed obstacle (a wall: infinite mass).
+pub const FIXED: u32 = u32::MAX;
+
+/// Inverse masses and inertias of the bodies.
+#[derive(Debug, Clone, Default)]
+pub struct Bodies {
+    /// 1/m.
+    pub inv_mass: Vec<f64>,
+    /// 1/I (spheres: I = 2/5 m R²).
+    pub inv_inertia: Vec<f64>,
+}
+
+/// Body velocities, updated in place by the solver.
+#[derive(Debug, Clone, Default)]
+pub struct Velocities {
+    /// Translational.
+    pub v: Vec<V3>,
+    /// Angular.
+    pub w: Vec<V3>,
+}
+
+/// One contact: bodies a and b (b may be [`FIXED`]), the local frame (n from a to b, t1,
+/// t2), the arms from each centre to the contact point along n, the friction, and the
+/// normal-velocity bias (the anticipated gap over the step, `g / dt`, or 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// First body.
+    pub a: u32,
+    /// Second body or [`FIXED`].
+    pub b: u32,
+    /// Normal, from a to b.
+    pub n: V3,
+    /// First tangent.
+    pub t1: V3,
+    /// Second tangent.
+    pub t2: V3,
+    /// Distance from a's centre to the contact point (along +n).
+    pub arm_a: f64,
+    /// Distance from b's centre to the contact point (along −n).
+    pub arm_b: f64,
+    /// Coulomb friction coefficient.
+    pub mu: f64,
+    /// Added to the normal velocity in the Signorini condition (`u_n + bias ≥ 0`).
+    pub bias: f64,
+}
+
+impl Contact {
+    /// A contact with tangents built from n.
+    pub fn new(a: u32, b: u32, n: V3, arm_a: f64, arm_b: f64, mu: f64, bias: f64) -> Self {
+        let (t1, t2) = tangents(&n);
+        Contact {
+            a,
+            b,
+            n,
+            t1,
+            t2,
+            arm_a,
+            arm_b,
+            mu,
+            bias,
+        }
+    }
+}
+
+/// Two unit tangents completing n into a right-handed frame (a fixed rule: the same frame
+/// for the same n on every rank).
+pub fn tangents(n: &V3) -> (V3, V3) {
+    let helper = if n.x.abs() < 0.9 { V3::x() } else { V3::y() };
+    let t1 = n.cross(&helper).normalize();
+    let t2 = n.cross(&t1);
+    (t1, t2)
+}
+
+/// Convergence settings of a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Largest natural-map residual accepted.
+    pub tolerance: f64,
+    /// Sweep cap.
+    pub max_sweeps: usize,
+    /// Sweeps between residual evaluations.
+    pub check_every: usize,
+}
+
+/// What a solve did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Report {
+    /// Sweeps done.
+    pub sweeps: usize,
+    /// Residual reached the tolerance.
+    pub converged: bool,
+    /// Last natural-map residual (relative).
+    pub residual: f64,
+    /// Relative change of the impulses over the last sweep.
+    pub change: f64,
+}
+
+/// Precomputed inverse Delassus diagonal of each contact.
+#[derive(Debug, Clone, Default)]
+pub struct Delassus {
+    /// 1/w_n.
+    pub inv_wn: Vec<f64>,
+    /// 1/w_t.
+    pub inv_wt: Vec<f64>,
+}
+
+impl Delassus {
+    /// The diagonal blocks of `contacts` on `bodies`.
+    pub fn new(bodies: &Bodies, contacts: &[Contact]) -> Self {
+        let mut d = Delassus::default();
+        for c in contacts {
+            let (ma, ia) = (
+                bodies.inv_mass[c.a as usize],
+                bodies.inv_inertia[c.a as usize],
+            );
+            let (mb, ib) = if c.b == FIXED {
+                (0.0, 0.0)
+            } else {
+                (
+                    bodies.inv_mass[c.b as usize],
+                    bodies.inv_inertia[c.b as usize],
+                )
+            };
+            let wn = ma + mb;
+            let wt = wn + c.arm_a * c.arm_a * ia + c.arm_b * c.arm_b * ib;
+            d.inv_wn.push(1.0 / wn);
+            d.inv_wt.push(1.0 / wt);
+        }
+        d
+    }
+}
+
+/// Local velocity `[u_n + bias, u_t1, u_t2]` of b relative to a at the contact point.
+#[inline]
+fn local_velocity(c: &Contact, vel: &Velocities) -> [f64; 3] {
+    let (a, b) = (c.a as usize, c.b as usize);
+    let pa = vel.v[a] + vel.w[a].cross(&(c.n * c.arm_a));
+    let pb = if c.b == FIXED {
+        V3::zeros()
+    } else {
+        vel.v[b] + vel.w[b].cross(&(c.n * -c.arm_b))
+    };
+    let u = pb - pa;
+    [u.dot(&c.n) + c.bias, u.dot(&c.t1), u.dot(&c.t2)]
+}
+
+/// Applies the impulse change `dr` (local) of contact c to the velocities.
+#[inline]
+fn apply(c: &Contact, bodies: &Bodies, vel: &mut Velocities, dr: [f64; 3]) {
+    let p = c.n * dr[0] + c.t1 * dr[1] + c.t2 * dr[2]; // on b; −p on a
+    let a = c.a as usize;
+    vel.v[a] -= p * bodies.inv_mass[a];
+    vel.w[a] -= (c.n * c.arm_a).cross(&p) * bodies.inv_inertia[a];
+    if c.b != FIXED {
+        let b = c.b as usize;
+        vel.v[b] += p * bodies.inv_mass[b];
+        vel.w[b] += (c.n * -c.arm_b).cross(&p) * bodies.inv_inertia[b];
+    }
+}
+
+/// Sets the velocities to `free + M⁻¹ Σ H r` (the warm start's velocities).
+pub fn apply_all(bodies: &Bodies, vel: &mut Velocities, contacts: &[Contact], r: &[[f64; 3]]) {
+    for (c, r) in contacts.iter().zip(r) {
+        apply(c, bodies, vel, *r);
+    }
+}
+
+/// One Gauss–Seidel sweep; returns `(Σ|Δr|, Σ|r|)` (normal and tangential, 1-norm).
+pub fn sweep(
+    bodies: &Bodies,
+    vel: &mut Velocities,
+    contacts: &[Contact],
+    w: &Delassus,
+    r: &mut [[f64; 3]],
+) -> (f64, f64) {
+    let (mut dsum, mut rsum) = (0.0, 0.0);
+    for k in 0..contacts.len() {
+        let c = &contacts[k];
+        let u = local_velocity(c, vel);
+        let old = r[k];
+        let (iwn, iwt) = (w.inv_wn[k], w.inv_wt[k]);
+        let q = [
+            u[0] - old[0] / iwn,
+            u[1] - old[1] / iwt,
+            u[2] - old[2] / iwt,
+        ];
+        let new = local::solve(q, iwn, iwt, c.mu);
+        let dr = [new[0] - old[0], new[1] - old[1], new[2] - old[2]];
+        if dr != [0.0; 3] {
+            apply(c, bodies, vel, dr);
+            r[k] = new;
+        }
+        dsum += dr[0].abs() + dr[1].abs() + dr[2].abs();
+        rsum += new[0].abs() + new[1].abs() + new[2].abs();
+    }
+    (dsum, rsum)
+}
+
+/// Natural-map residual `‖r − P_K(r − û)‖₂` over all contacts (absolute).
+pub fn residual(contacts: &[Contact], vel: &Velocities, r: &[[f64; 3]]) -> f64 {
+    contacts
+        .iter()
+        .zip(r)
+        .map(|(c, r)| local::residual2(*r, local_velocity(c, vel), c.mu))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// `‖q‖₂` of the local velocities `vel` gives (call it on the free velocities).
+pub fn velocity_norm(contacts: &[Contact], vel: &Velocities) -> f64 {
+    contacts
+        .iter()
+        .map(|c| {
+            let u = local_velocity(c, vel);
+            u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+        })
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Solves the step: `vel` holds the free velocities on entry and the end-of-step velocities
+/// on return; `r` the warm start on entry and the impulses on return.
+pub fn solve(
+    bodies: &Bodies,
+    vel: &mut Velocities,
+    contacts: &[Contact],
+    r: &mut [[f64; 3]],
+    s: &Settings,
+) -> Report {
+    let w = Delassus::new(bodies, contacts);
+    let qn = velocity_norm(contacts, vel).max(f64::MIN_POSITIVE);
+    apply_all(bodies, vel, contacts, r);
+    let mut rep = Report {
+        sweeps: 0,
+        converged: false,
+        residual: f64::INFINITY,
+        change: f64::INFINITY,
+    };
+    if contacts.is_empty() {
+        rep.converged = true;
+        rep.residual = 0.0;
+        rep.change = 0.0;
+        return rep;
+    }
+    let every = s.check_every.max(1);
+    while rep.sweeps < s.max_sweeps {
+        let (d, t) = sweep(bodies, vel, contacts, &w, r);
+        rep.sweeps += 1;
+        rep.change = if t > 0.0 { d / t } else { 0.0 };
+        if rep.sweeps % every == 0 || rep.sweeps == s.max_sweeps {
+            rep.residual = residual(contacts, vel, r) / qn;
+            if rep.residual <= s.tolerance {
+                rep.converged = true;
+                break;
+            }
+        }
+    }
+    rep
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sphere(m: f64, r: f64) -> (f64, f64) {
+        (1.0 / m, 1.0 / (0.4 * m * r * r))
+    }
+
+    fn settings() -> Settings {
+        Settings {
+            tolerance: 1e-12,
+            max_sweeps: 10_000,
+            check_every: 1,
+        }
+    }
+
+    /// One sphere (mass m, radius 1/2) with free velocity v on a fixed floor below it,
+    /// friction mu: solved; returns the end velocities and the impulse.
+    fn on_the_floor(m: f64, v: V3, mu: f64) -> (Velocities, [f64; 3]) {
+        let (im, ii) = sphere(m, 0.5);
+        let b = Bodies {
+            inv_mass: vec![im],
+            inv_inertia: vec![ii],
+        };
+        let mut vel = Velocities {
+            v: vec![v],
+            w: vec![V3::zeros()],
+        };
+        let down = V3::new(0.0, 0.0, -1.0);
+        let c = [Contact::new(0, FIXED, down, 0.5, 0.0, mu, 0.0)];
+        let mut r = [[0.0; 3]];
+        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        assert!(rep.converged, "{rep:?}");
+        (vel, r[0])
+    }
+
+    #[test]
+    fn a_sphere_falling_on_the_floor_stops_and_keeps_its_spin_consistent() {
+        let (vel, r) = on_the_floor(2.0, V3::new(0.1, 0.0, -1.0), 0.4);
+        // the normal velocity is gone: r_n = m v_n
+        assert!(vel.v[0].z.abs() < 1e-14);
+        assert!((r[0] - 2.0).abs() < 1e-12);
+        // sticking: the contact point stops (v + w × arm), since 0.1 needs a small impulse
+        let point = vel.v[0] + vel.w[0].cross(&V3::new(0.0, 0.0, -0.5));
+        assert!(point.norm() < 1e-12, "{point:?}");
+        // rolling: v_x = 5/7 of its initial value for a sphere that sticks
+        assert!((vel.v[0].x - 0.1 * 5.0 / 7.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_sliding_sphere_loses_mu_times_its_normal_impulse() {
+        let (vel, _) = on_the_floor(1.0, V3::new(10.0, 0.0, -1.0), 0.3);
+        assert!((vel.v[0].x - (10.0 - 0.3 * 1.0)).abs() < 1e-12);
+    }
+
+    /// A column of n equal spheres (mass 1, radius 1/2) on a fixed floor, each with free
+    /// velocity −g_dt along z: bodies, velocities, contacts (sphere k on k − 1, n downwards).
+    fn column(n: usize, g_dt: f64) -> (Bodies, Velocities, Vec<Contact>) {
+        let (im, ii) = sphere(1.0, 0.5);
+        let b = Bodies {
+            inv_mass: vec![im; n],
+            inv_inertia: vec![ii; n],
+        };
+        let vel = Velocities {
+            v: vec![V3::new(0.0, 0.0, -g_dt); n],
+            w: vec![V3::zeros(); n],
+        };
+        let down = V3::new(0.0, 0.0, -1.0);
+        let mut c = vec![Contact::new(0, FIXED, down, 0.5, 0.0, 0.4, 0.0)];
+        for k in 1..n {
+            c.push(Contact::new(
+                k as u32,
+                (k - 1) as u32,
+                down,
+                0.5,
+                0.5,
+                0.4,
+                0.0,
+            ));
+        }
+        (b, vel, c)
+    }
+
+    #[test]
+    fn a_stack_of_equal_spheres_on_the_floor_carries_its_weight() {
+        // 5 spheres in a column: the impulse of the contact below sphere k carries the
+        // (5 − k) spheres above it, exactly
+        let (n, g_dt) = (5, 0.01);
+        let (b, mut vel, c) = column(n, g_dt);
+        let mut r = vec![[0.0; 3]; n];
+        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        assert!(rep.converged, "{rep:?}");
+        for (k, rk) in r.iter().enumerate() {
+            let expect = (n - k) as f64 * g_dt;
+            assert!(
+                (rk[0] - expect).abs() < 1e-10,
+                "contact {k}: {} vs {expect}",
+                rk[0]
+            );
+        }
+        for v in &vel.v {
+            assert!(v.norm() < 1e-10);
+        }
+        // warm started from the solution, it converges at once
+        let (_, mut vel, _) = column(n, g_dt);
+        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        assert_eq!(rep.sweeps, 1, "{rep:?}");
+    }
+
+    #[test]
+    fn the_iteration_cap_is_reported_as_not_converged() {
+        let n = 40;
+        let (b, mut vel, c) = column(n, 1.0);
+        let mut r = vec![[0.0; 3]; n];
+        let s = Settings {
+            tolerance: 1e-12,
+            max_sweeps: 3,
+            check_every: 10,
+        };
+        let rep = solve(&b, &mut vel, &c, &mut r, &s);
+        assert!(
+            !rep.converged && rep.sweeps == 3 && rep.residual > 1e-12,
+            "{rep:?}"
+        );
+    }
+
+    #[test]
+    fn a_heavy_sphere_on_light_ones_converges_without_nan() {
+        // mass ratio 1000: a heavy sphere on a layer of 4 light ones on the floor
+        let (ih, iih) = sphere(1000.0, 0.5);
+        let (il, iil) = sphere(1.0, 0.5);
+        let b = Bodies {
+            inv_mass: vec![ih, il, il, il, il],
+            inv_inertia: vec![iih, iil, iil, iil, iil],
+        };
+        let g_dt = 0.01;
+        let mut vel = Velocities {
+            v: vec![V3::new(0.0, 0.0, -g_dt); 5],
+            w: vec![V3::zeros(); 5],
+        };
+        // the light ones at (±0.5, ±0.5, 0.5), the heavy one above at height 0.5 + √0.5
+        let mut c = Vec::new();
+        for (k, (x, y)) in [(0.5, 0.5), (-0.5, 0.5), (0.5, -0.5), (-0.5, -0.5)]
+            .iter()
+            .enumerate()
+        {
+            let below = V3::new(*x, *y, -(0.5f64).sqrt()).normalize();
+            c.push(Contact::new(0, (k + 1) as u32, below, 0.5, 0.5, 0.4, 0.0));
+            c.push(Contact::new(
+                (k + 1) as u32,
+                FIXED,
+                V3::new(0.0, 0.0, -1.0),
+                0.5,
+                0.0,
+                0.4,
+                0.0,
+            ));
+        }
+        let mut r = vec![[0.0; 3]; c.len()];
+        let s = Settings {
+            tolerance: 1e-8,
+            max_sweeps: 100_000,
+            check_every: 10,
+        };
+        let rep = solve(&b, &mut vel, &c, &mut r, &s);
+        assert!(rep.converged, "{rep:?}");
+        assert!(r.iter().flatten().all(|v| v.is_finite()));
+        // vertical momentum: what the floor gave is what the bodies gained
+        let floor: f64 = r.iter().skip(1).step_by(2).map(|r| r[0]).sum();
+        let gained: f64 = (0..5).map(|i| (vel.v[i].z + g_dt) / b.inv_mass[i]).sum();
+        assert!((floor - gained).abs() < 1e-9 * floor, "{floor} vs {gained}");
+        assert!(floor > 0.0);
+        // the light spheres do not sink into the floor, the heavy one not into them
+        for k in 1..5 {
+            assert!(vel.v[k].z > -1e-9 * g_dt);
+        }
+        for (k, rk) in r.iter().enumerate() {
+            assert!((rk[1].hypot(rk[2])) <= c[k].mu * rk[0] * (1.0 + 1e-12) + 1e-15);
+        }
+    }
+}
