@@ -1,0 +1,463 @@
+//! Moreau–Jean time stepping of rigid spheres (physics.md §2) in a fixed box: periodic
+//! axes, or fixed frictional walls at the box faces. One rank; the servo walls, the stages
+//! and the distributed sweep come next.
+//!
+//! A step, with θ ∈ [1/2, 1]:
+//! 1. free velocities `v_free = v + dt g` (gravity is the only external force);
+//! 2. detection on the current positions, sharing MD's cell grid and pair builder: every
+//!    sphere pair and sphere–wall pair whose gap is below the alert distance plus what two
+//!    spheres can close in one step at the largest speed (`2 v_max dt`) is a contact;
+//! 3. Signorini on the anticipated gap: a contact may close within the step but not
+//!    overlap more at its end, `max(g, 0) + dt (θ u_n⁺ + (1 − θ) u_n⁻) ≥ 0`, i.e. the local
+//!    problem's normal bias is `(max(g, 0) + dt (1 − θ) u_n⁻) / (θ dt)` (an overlap already
+//!    there is not pushed out, so no energy is injected). With θ = 1 (the default) an
+//!    impact ends with `u_n⁺ = 0`, a perfectly inelastic collision; with θ < 1 the bias
+//!    asks for a rebound of `(1 − θ)/θ` of the impact velocity, the price of not
+//!    penetrating with the θ-averaged positions;
+//! 4. Gauss–Seidel (`nlgs`), warm-started with the impulses the same contacts (same ids)
+//!    had at the end of the last step;
+//! 5. `x += dt (θ v⁺ + (1 − θ) v⁻)`, wrapped into the box on periodic axes.
+//!
+//! Mean contact forces over the step are `r / dt`.
+
+use super::nlgs::{self, Bodies, Contact, Report, Settings, Velocities, FIXED};
+use crate::domain::SimBox;
+use crate::neighbor::{self, CellGrid, PairList, WallList};
+use crate::particles::{Particles, V3};
+
+/// Parameters of the CD stepping.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// Time step, s.
+    pub dt: f64,
+    /// θ of the scheme, in [1/2, 1].
+    pub theta: f64,
+    /// Alert distance: pairs with a smaller gap are contacts, m.
+    pub alert: f64,
+    /// Friction between particles.
+    pub mu: f64,
+    /// Friction with the walls.
+    pub mu_wall: f64,
+    /// Gravity, m/s².
+    pub gravity: V3,
+    /// Gauss–Seidel convergence.
+    pub solver: Settings,
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// The solver's report.
+    pub solve: Report,
+    /// Contacts (pairs and walls).
+    pub contacts: usize,
+    /// Contacts carrying an impulse.
+    pub active: usize,
+    /// Largest overlap at the end of the step, m.
+    pub max_overlap: f64,
+}
+
+/// A CD system: particles in a box, the contacts of the last step and their impulses.
+#[derive(Debug, Clone)]
+pub struct Cd {
+    /// The particles.
+    pub p: Particles,
+    /// The box.
+    pub sbox: SimBox,
+    /// Parameters.
+    pub params: Params,
+    /// Contacts of the last step.
+    pub contacts: Vec<Contact>,
+    /// Their keys (ids; a wall's is `neighbor`'s wall id), sorted.
+    pub keys: Vec<(u64, u64)>,
+    /// Their impulses (local frame n, t1, t2), N·s.
+    pub r: Vec<[f64; 3]>,
+    /// Steps done.
+    pub step: u64,
+    /// Time, s.
+    pub time: f64,
+    grid: CellGrid,
+    pairs: PairList<()>,
+    walls: WallList<()>,
+    bodies: Bodies,
+}
+
+impl Cd {
+    /// A system of `p` in `sbox`.
+    pub fn new(p: Particles, sbox: SimBox, params: Params) -> Self {
+        let bodies = Bodies {
+            inv_mass: p.inv_mass.clone(),
+            inv_inertia: p.inv_inertia.clone(),
+        };
+        Cd {
+            p,
+            sbox,
+            params,
+            contacts: Vec::new(),
+            keys: Vec::new(),
+            r: Vec::new(),
+            step: 0,
+            time: 0.0,
+            grid: CellGrid::default(),
+            pairs: PairList::default(),
+            walls: WallList::default(),
+            bodies,
+        }
+    }
+
+    /// Contacts on the current positions, with the gap term for velocities `v` (the
+    /// velocities at the start of the step), sorted by key.
+    fn detect(&mut self) -> Result<(), String> {
+        let p = &self.p;
+        let (dt, theta) = (self.params.dt, self.params.theta);
+        let rmax = p.radius.iter().fold(0.0f64, |a, &b| a.max(b));
+        // a pair is a contact when it could touch within the step: the input's alert
+        // distance plus what two spheres can close in one step at the largest speed
+        let vmax =
+            p.v.iter()
+                .zip(&p.w)
+                .zip(&p.radius)
+                .map(|((v, w), r)| v.norm() + w.norm() * r)
+                .fold(0.0f64, f64::max)
+                + self.params.gravity.norm() * dt;
+        let alert = self.params.alert + 2.0 * vmax * dt;
+        let cutoff = 2.0 * rmax + alert;
+        let (y, g): (Vec<V3>, Vec<[i32; 3]>) =
+            p.x.iter()
+                .map(|x| neighbor::frame(&self.sbox, x, &[0; 3]))
+                .unzip();
+        self.grid
+            .setup(&self.sbox, self.sbox.periodic, cutoff, &y)
+            .map_err(|e| e.0)?;
+        self.grid.bin(&y);
+        neighbor::build_pairs(
+            &self.grid,
+            p,
+            &g,
+            &self.sbox,
+            alert,
+            p.len(),
+            &mut self.pairs,
+        );
+        neighbor::build_walls(p, p.len(), &self.sbox, alert, &mut self.walls);
+        let bias = |gap: f64, un: f64| (gap.max(0.0) + dt * (1.0 - theta) * un) / (theta * dt);
+        let mut found: Vec<((u64, u64), Contact)> = Vec::new();
+        for k in 0..self.pairs.a.len() {
+            let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
+            let d = p.x[b] + self.pairs.shift(k) - p.x[a];
+            let dist = d.norm();
+            let gap = dist - p.radius[a] - p.radius[b];
+            if gap >= alert {
+                continue;
+            }
+            let n = d / dist;
+            let (arm_a, arm_b) = (p.radius[a] + 0.5 * gap, p.radius[b] + 0.5 * gap);
+            let ua = p.v[a] + p.w[a].cross(&(n * arm_a));
+            let ub = p.v[b] + p.w[b].cross(&(n * -arm_b));
+            let un = (ub - ua).dot(&n);
+            let c = Contact::new(
+                a as u32,
+                b as u32,
+                n,
+                arm_a,
+                arm_b,
+                self.params.mu,
+                bias(gap, un),
+            );
+            found.push(((p.id[a], p.id[b]), c));
+        }
+        for k in 0..self.walls.p.len() {
+            let i = self.walls.p[k] as usize;
+            let w = self.walls.wall[k] as usize;
+            let n = crate::walls::Walls::normal(w);
+            let (axis, hi) = (w / 2, w % 2 == 1);
+            let face = if hi {
+                self.sbox.hi[axis]
+            } else {
+                self.sbox.lo[axis]
+            };
+            let gap = (face - p.x[i][axis]).abs() - p.radius[i];
+            if gap >= alert {
+                continue;
+            }
+            let arm = p.radius[i] + gap;
+            let un = -(p.v[i] + p.w[i].cross(&(n * arm))).dot(&n);
+            let c = Contact::new(
+                i as u32,
+                FIXED,
+                n,
+                arm,
+                0.0,
+                self.params.mu_wall,
+                bias(gap, un),
+            );
+            found.push(((p.id[i], crate::domain::wall_id(w)), c));
+        }
+        found.sort_unstable_by_key(|e| e.0);
+        // warm start: the impulse the same contact had at the end of the last step
+        // (the tangents are a fixed function of n, so a contact's frame turns only as much
+        // as its normal does in one step)
+        let r: Vec<[f64; 3]> = found
+            .iter()
+            .map(|(key, _)| {
+                self.keys
+                    .binary_search(key)
+                    .ok()
+                    .map_or([0.0; 3], |k| self.r[k])
+            })
+            .collect();
+        self.keys = found.iter().map(|e| e.0).collect();
+        self.contacts = found.into_iter().map(|e| e.1).collect();
+        self.r = r;
+        Ok(())
+    }
+
+    /// One Moreau–Jean step.
+    pub fn step(&mut self) -> Result<StepReport, String> {
+        let (dt, theta) = (self.params.dt, self.params.theta);
+        self.detect()?;
+        let v_old = self.p.v.clone();
+        let mut vel = Velocities {
+            v: self
+                .p
+                .v
+                .iter()
+                .map(|v| v + self.params.gravity * dt)
+                .collect(),
+            w: self.p.w.clone(),
+        };
+        let solve = nlgs::solve(
+            &self.bodies,
+            &mut vel,
+            &self.contacts,
+            &mut self.r,
+            &self.params.solver,
+        );
+        if !solve.residual.is_finite() && !self.contacts.is_empty() {
+            return Err(format!(
+                "step {}: the solver's residual is not finite",
+                self.step
+            ));
+        }
+        for i in 0..self.p.len() {
+            self.p.x[i] += (vel.v[i] * theta + v_old[i] * (1.0 - theta)) * dt;
+            self.p.x[i] = self.sbox.wrap(&self.p.x[i]);
+        }
+        self.p.v = vel.v;
+        self.p.w = vel.w;
+        self.step += 1;
+        self.time += dt;
+        let active = self.r.iter().filter(|r| r[0] > 0.0).count();
+        Ok(StepReport {
+            solve,
+            contacts: self.contacts.len(),
+            active,
+            max_overlap: self.max_overlap(),
+        })
+    }
+
+    /// Largest overlap now (brute force over the last step's contacts: they include every
+    /// pair that could touch).
+    pub fn max_overlap(&self) -> f64 {
+        let p = &self.p;
+        let l = self.sbox.len();
+        let mut worst = 0.0f64;
+        for (c, key) in self.contacts.iter().zip(&self.keys) {
+            let a = c.a as usize;
+            let gap = if c.b == FIXED {
+                let w = (u64::MAX - key.1) as usize;
+                let axis = w / 2;
+                let face = if w % 2 == 1 {
+                    self.sbox.hi[axis]
+                } else {
+                    self.sbox.lo[axis]
+                };
+                (face - p.x[a][axis]).abs() - p.radius[a]
+            } else {
+                let b = c.b as usize;
+                let mut d = p.x[b] - p.x[a];
+                for k in 0..3 {
+                    if self.sbox.periodic[k] {
+                        d[k] -= (d[k] / l[k]).round() * l[k];
+                    }
+                }
+                d.norm() - p.radius[a] - p.radius[b]
+            };
+            worst = worst.max(-gap);
+        }
+        worst
+    }
+
+    /// Mean normal contact forces of the last step, `r_n / dt`, N.
+    pub fn normal_forces(&self) -> Vec<f64> {
+        self.r.iter().map(|r| r[0] / self.params.dt).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    fn params(dt: f64) -> Params {
+        Params {
+            dt,
+            theta: 1.0,
+            alert: 1e-5,
+            mu: 0.4,
+            mu_wall: 0.4,
+            gravity: V3::new(0.0, 0.0, -9.81),
+            solver: Settings {
+                tolerance: 1e-8,
+                max_sweeps: 20_000,
+                check_every: 5,
+            },
+        }
+    }
+
+    fn walled(l: [f64; 3]) -> SimBox {
+        SimBox {
+            lo: V3::zeros(),
+            hi: V3::new(l[0], l[1], l[2]),
+            periodic: [false; 3],
+        }
+    }
+
+    /// Weight below each particle of a resting configuration: Σ r_n/dt on the floor.
+    fn floor_force(cd: &Cd) -> f64 {
+        cd.keys
+            .iter()
+            .zip(&cd.r)
+            .filter(|(k, _)| k.1 == crate::domain::wall_id(4))
+            .map(|(_, r)| r[0] / cd.params.dt)
+            .sum()
+    }
+
+    #[test]
+    fn a_column_at_rest_carries_its_weight_and_does_not_drift() {
+        let (n, r, rho) = (8, 1e-3, 2600.0);
+        let mut p = Particles::default();
+        for k in 0..n {
+            p.push(
+                k as u64 + 1,
+                r,
+                rho,
+                V3::new(5e-3, 5e-3, r + 2.0 * r * k as f64),
+            );
+        }
+        let m = p.mass[0];
+        let x0 = p.x.clone();
+        let mut cd = Cd::new(p, walled([1e-2, 1e-2, 3e-2]), params(1e-4));
+        for _ in 0..50 {
+            let rep = cd.step().unwrap();
+            assert!(rep.solve.converged, "{rep:?}");
+        }
+        let f = cd.normal_forces();
+        // the contact under sphere k carries the n − k spheres above it (k = 0: the floor)
+        for (key, fk) in cd.keys.iter().zip(&f) {
+            let below = if key.1 == crate::domain::wall_id(4) {
+                0
+            } else {
+                key.0
+            };
+            let expect = (n as u64 - below) as f64 * m * 9.81;
+            assert!(
+                (fk - expect).abs() < 1e-6 * expect,
+                "{key:?}: {fk} vs {expect}"
+            );
+        }
+        for (x, y) in cd.p.x.iter().zip(&x0) {
+            assert!((x - y).norm() < 1e-12, "drift {}", (x - y).norm());
+        }
+        assert!(cd.max_overlap() < 1e-12);
+    }
+
+    #[test]
+    fn a_regular_stacked_lattice_converges_with_admissible_forces() {
+        // 3 × 3 × 3 equal spheres stacked on a square lattice, touching each other and the
+        // walls: redundant constraints, non-unique forces
+        let (r, rho) = (1e-3, 2600.0);
+        let mut p = Particles::default();
+        let mut id = 1;
+        for z in 0..3 {
+            for y in 0..3 {
+                for x in 0..3 {
+                    let c = |i: usize| r + 2.0 * r * i as f64;
+                    p.push(id, r, rho, V3::new(c(x), c(y), c(z)));
+                    id += 1;
+                }
+            }
+        }
+        let weight: f64 = p.mass.iter().sum::<f64>() * 9.81;
+        let mut cd = Cd::new(p, walled([6e-3, 6e-3, 1e-2]), params(1e-4));
+        for _ in 0..20 {
+            let rep = cd.step().unwrap();
+            assert!(rep.solve.converged, "{rep:?}");
+        }
+        assert!(cd.r.iter().flatten().all(|v| v.is_finite()));
+        for (c, r) in cd.contacts.iter().zip(&cd.r) {
+            assert!(r[0] >= 0.0 && r[1].hypot(r[2]) <= c.mu * r[0] * (1.0 + 1e-9) + 1e-18);
+        }
+        let floor = floor_force(&cd);
+        assert!(
+            (floor - weight).abs() < 1e-6 * weight,
+            "{floor} vs {weight}"
+        );
+        assert!(cd.max_overlap() < 1e-9 * r);
+    }
+
+    #[test]
+    fn a_loose_polydisperse_assembly_falls_and_settles_without_overlap() {
+        // 64 spheres of radii 0.5 to 1 mm (size ratio 2), jittered on a loose lattice,
+        // falling into a box under gravity
+        let mut rng = Pcg64::seed_from_u64(11);
+        let mut p = Particles::default();
+        let mut id = 1;
+        for z in 0..4 {
+            for y in 0..4 {
+                for x in 0..4 {
+                    let r = 0.5e-3 + 0.5e-3 * rng.random::<f64>();
+                    let mut j = |k: usize| {
+                        1.2e-3 + 2.4e-3 * k as f64 + 0.1e-3 * (rng.random::<f64>() - 0.5)
+                    };
+                    p.push(id, r, 2600.0, V3::new(j(x), j(y), j(z) + 1e-3));
+                    id += 1;
+                }
+            }
+        }
+        let weight: f64 = p.mass.iter().sum::<f64>() * 9.81;
+        let mut pr = params(2e-4);
+        pr.solver.tolerance = 1e-5;
+        pr.solver.max_sweeps = 2_000;
+        pr.alert = 5e-5;
+        let mut cd = Cd::new(p, walled([9.6e-3, 9.6e-3, 2e-2]), pr);
+        let mut worst = 0.0f64;
+        for _ in 0..1500 {
+            let rep = cd.step().unwrap();
+            worst = worst.max(rep.max_overlap);
+            assert!(cd.p.v.iter().all(|v| v.iter().all(|c| c.is_finite())));
+        }
+        // no sphere left the box, overlaps stay within a tiny fraction of a radius
+        for (x, r) in cd.p.x.iter().zip(&cd.p.radius) {
+            for k in 0..3 {
+                assert!(
+                    x[k] >= r - 1e-6 && x[k] <= cd.sbox.hi[k] - r + 1e-6,
+                    "{x:?}"
+                );
+            }
+        }
+        assert!(worst < 1e-2 * 0.5e-3, "largest overlap {worst}");
+        // at rest: the floor carries the weight, the kinetic energy is gone
+        let ke: f64 = (0..cd.p.len())
+            .map(|i| 0.5 * cd.p.mass[i] * cd.p.v[i].norm_squared())
+            .sum();
+        // (against the potential energy of lifting the assembly by one mean diameter)
+        assert!(ke < 1e-4 * weight * 1.5e-3, "kinetic energy {ke}");
+        let floor = floor_force(&cd);
+        assert!(
+            (floor - weight).abs() < 0.02 * weight,
+            "{floor} vs {weight}"
+        );
+    }
+}
