@@ -54,6 +54,7 @@ fn main() {
     let free = Velocities {
         v: (0..n).map(|i| p.v[i] - (p.x[i] - centre)).collect(),
         w: p.w.clone(),
+        wall: [0.0; 6],
     };
     println!(
         "reference CD step: {n} spheres, {} contacts (alert {:.4e} m), mu 0.4, cold start",

@@ -16,8 +16,18 @@
 use super::local;
 use crate::particles::V3;
 
-/// Marks a contact's second body as a fixed obstacle (a wall: infinite mass).
+/// Marks a contact's second body as a fixed obstacle (infinite mass, at rest).
 pub const FIXED: u32 = u32::MAX;
+/// A contact's second body is wall w (0 x lo, 1 x hi, ..., 5 z hi) when it is `WALL0 + w`:
+/// a rigid plane that moves only along its normal, with the inverse mass
+/// `Bodies::wall_inv_mass[w]` (0: fixed).
+pub const WALL0: u32 = u32::MAX - 6;
+
+/// The wall a body index names, if any.
+#[inline]
+pub fn wall_of(b: u32) -> Option<usize> {
+    (WALL0..FIXED).contains(&b).then(|| (b - WALL0) as usize)
+}
 
 /// Inverse masses and inertias of the bodies.
 #[derive(Debug, Clone, Default)]
@@ -26,6 +36,8 @@ pub struct Bodies {
     pub inv_mass: Vec<f64>,
     /// 1/I (spheres: I = 2/5 m R²).
     pub inv_inertia: Vec<f64>,
+    /// 1/M of each wall (0: a fixed wall).
+    pub wall_inv_mass: [f64; 6],
 }
 
 /// Body velocities, updated in place by the solver.
@@ -35,6 +47,8 @@ pub struct Velocities {
     pub v: Vec<V3>,
     /// Angular.
     pub w: Vec<V3>,
+    /// Each wall's velocity along its outward normal (positive: the box grows).
+    pub wall: [f64; 6],
 }
 
 /// One contact: bodies a and b (b may be [`FIXED`]), the local frame (n from a to b, t1,
@@ -131,16 +145,22 @@ impl Delassus {
                 bodies.inv_mass[c.a as usize],
                 bodies.inv_inertia[c.a as usize],
             );
-            let (mb, ib) = if c.b == FIXED {
-                (0.0, 0.0)
+            // b's inverse mass along n, across n, and inverse inertia: a wall moves along
+            // its normal only
+            let (mb, mtb, ib) = if c.b == FIXED {
+                (0.0, 0.0, 0.0)
+            } else if let Some(w) = wall_of(c.b) {
+                (bodies.wall_inv_mass[w], 0.0, 0.0)
             } else {
+                let b = c.b as usize;
                 (
-                    bodies.inv_mass[c.b as usize],
-                    bodies.inv_inertia[c.b as usize],
+                    bodies.inv_mass[b],
+                    bodies.inv_mass[b],
+                    bodies.inv_inertia[b],
                 )
             };
             let wn = ma + mb;
-            let wt = wn + c.arm_a * c.arm_a * ia + c.arm_b * c.arm_b * ib;
+            let wt = ma + mtb + c.arm_a * c.arm_a * ia + c.arm_b * c.arm_b * ib;
             d.inv_wn.push(1.0 / wn);
             d.inv_wt.push(1.0 / wt);
         }
@@ -155,6 +175,8 @@ fn local_velocity(c: &Contact, vel: &Velocities) -> [f64; 3] {
     let pa = vel.v[a] + vel.w[a].cross(&(c.n * c.arm_a));
     let pb = if c.b == FIXED {
         V3::zeros()
+    } else if let Some(w) = wall_of(c.b) {
+        c.n * vel.wall[w]
     } else {
         vel.v[b] + vel.w[b].cross(&(c.n * -c.arm_b))
     };
@@ -169,7 +191,9 @@ fn apply(c: &Contact, bodies: &Bodies, vel: &mut Velocities, dr: [f64; 3]) {
     let a = c.a as usize;
     vel.v[a] -= p * bodies.inv_mass[a];
     vel.w[a] -= (c.n * c.arm_a).cross(&p) * bodies.inv_inertia[a];
-    if c.b != FIXED {
+    if let Some(w) = wall_of(c.b) {
+        vel.wall[w] += dr[0] * bodies.wall_inv_mass[w];
+    } else if c.b != FIXED {
         let b = c.b as usize;
         vel.v[b] += p * bodies.inv_mass[b];
         vel.w[b] += (c.n * -c.arm_b).cross(&p) * bodies.inv_inertia[b];
@@ -299,10 +323,12 @@ mod tests {
         let b = Bodies {
             inv_mass: vec![im],
             inv_inertia: vec![ii],
+            ..Default::default()
         };
         let mut vel = Velocities {
             v: vec![v],
             w: vec![V3::zeros()],
+            ..Default::default()
         };
         let down = V3::new(0.0, 0.0, -1.0);
         let c = [Contact::new(0, FIXED, down, 0.5, 0.0, mu, 0.0)];
@@ -331,6 +357,36 @@ mod tests {
         assert!((vel.v[0].x - (10.0 - 0.3 * 1.0)).abs() < 1e-12);
     }
 
+    #[test]
+    fn a_free_wall_pushed_onto_a_sphere_on_a_fixed_floor_is_stopped() {
+        // a sphere between the fixed floor (wall 4) and a lid (wall 5, mass 3) coming down
+        // at 1 m/s: the lid stops (perfectly inelastic), the sphere stays, r_n = M v
+        let (im, ii) = sphere(1.0, 0.5);
+        let mut b = Bodies {
+            inv_mass: vec![im],
+            inv_inertia: vec![ii],
+            ..Default::default()
+        };
+        b.wall_inv_mass[5] = 1.0 / 3.0;
+        let mut vel = Velocities {
+            v: vec![V3::zeros()],
+            w: vec![V3::zeros()],
+            wall: [0.0, 0.0, 0.0, 0.0, 0.0, -1.0],
+        };
+        let c = [
+            Contact::new(0, WALL0 + 4, V3::new(0.0, 0.0, -1.0), 0.5, 0.0, 0.4, 0.0),
+            Contact::new(0, WALL0 + 5, V3::new(0.0, 0.0, 1.0), 0.5, 0.0, 0.4, 0.0),
+        ];
+        let mut r = [[0.0; 3]; 2];
+        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        assert!(rep.converged, "{rep:?}");
+        assert!(vel.wall[5].abs() < 1e-12 && vel.v[0].norm() < 1e-12);
+        assert!(
+            (r[1][0] - 3.0).abs() < 1e-10 && (r[0][0] - 3.0).abs() < 1e-10,
+            "{r:?}"
+        );
+    }
+
     /// A column of n equal spheres (mass 1, radius 1/2) on a fixed floor, each with free
     /// velocity −g_dt along z: bodies, velocities, contacts (sphere k on k − 1, n downwards).
     fn column(n: usize, g_dt: f64) -> (Bodies, Velocities, Vec<Contact>) {
@@ -338,10 +394,12 @@ mod tests {
         let b = Bodies {
             inv_mass: vec![im; n],
             inv_inertia: vec![ii; n],
+            ..Default::default()
         };
         let vel = Velocities {
             v: vec![V3::new(0.0, 0.0, -g_dt); n],
             w: vec![V3::zeros(); n],
+            ..Default::default()
         };
         let down = V3::new(0.0, 0.0, -1.0);
         let mut c = vec![Contact::new(0, FIXED, down, 0.5, 0.0, 0.4, 0.0)];
@@ -410,11 +468,13 @@ mod tests {
         let b = Bodies {
             inv_mass: vec![ih, il, il, il, il],
             inv_inertia: vec![iih, iil, iil, iil, iil],
+            ..Default::default()
         };
         let g_dt = 0.01;
         let mut vel = Velocities {
             v: vec![V3::new(0.0, 0.0, -g_dt); 5],
             w: vec![V3::zeros(); 5],
+            ..Default::default()
         };
         // the light ones at (±0.5, ±0.5, 0.5), the heavy one above at height 0.5 + √0.5
         let mut c = Vec::new();

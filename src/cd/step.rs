@@ -1,6 +1,12 @@
-//! Moreau–Jean time stepping of rigid spheres (physics.md §2) in a fixed box: periodic
-//! axes, or fixed frictional walls at the box faces. One rank; the servo walls, the stages
-//! and the distributed sweep come next.
+//! Moreau–Jean time stepping of rigid spheres (physics.md §2) in a box: periodic axes, or
+//! frictional walls at the box faces, fixed or stress-controlled. One rank; the stages and
+//! the distributed sweep come next.
+//!
+//! **Stress-controlled walls** are rigid bodies that move along their normal only, with a
+//! mass M and the external force `−p A` (A the wall's current area): they take part in the
+//! Gauss–Seidel sweep like any body, so at rest the contact forces on a wall balance `p A`
+//! to the solver's tolerance, with no gain to tune. M is set with the walls; the total mass
+//! of the particles is a natural choice.
 //!
 //! A step, with θ ∈ [1/2, 1]:
 //! 1. free velocities `v_free = v + dt g` (gravity is the only external force);
@@ -20,7 +26,7 @@
 //!
 //! Mean contact forces over the step are `r / dt`.
 
-use super::nlgs::{self, Bodies, Contact, Report, Settings, Velocities, FIXED};
+use super::nlgs::{self, Bodies, Contact, Report, Settings, Velocities, WALL0};
 use crate::domain::SimBox;
 use crate::neighbor::{self, CellGrid, PairList, WallList};
 use crate::particles::{Particles, V3};
@@ -42,6 +48,19 @@ pub struct Params {
     pub gravity: V3,
     /// Gauss–Seidel convergence.
     pub solver: Settings,
+}
+
+/// The walls of a CD box: which move under a pressure, with what mass, and their state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CdWalls {
+    /// The pressure the moving walls apply, Pa (None: every wall fixed).
+    pub pressure: Option<f64>,
+    /// Mass of a moving wall, kg.
+    pub mass: f64,
+    /// Velocity of each wall along its outward normal, m/s.
+    pub vel: [f64; 6],
+    /// Normal force of the particles on each wall over the last step, N.
+    pub force: [f64; 6],
 }
 
 /// What one step did.
@@ -72,13 +91,15 @@ pub struct Cd {
     pub keys: Vec<(u64, u64)>,
     /// Their impulses (local frame n, t1, t2), N·s.
     pub r: Vec<[f64; 3]>,
+    /// The walls.
+    pub walls: CdWalls,
     /// Steps done.
     pub step: u64,
     /// Time, s.
     pub time: f64,
     grid: CellGrid,
     pairs: PairList<()>,
-    walls: WallList<()>,
+    wall_list: WallList<()>,
     bodies: Bodies,
 }
 
@@ -88,6 +109,7 @@ impl Cd {
         let bodies = Bodies {
             inv_mass: p.inv_mass.clone(),
             inv_inertia: p.inv_inertia.clone(),
+            wall_inv_mass: [0.0; 6],
         };
         Cd {
             p,
@@ -96,13 +118,32 @@ impl Cd {
             contacts: Vec::new(),
             keys: Vec::new(),
             r: Vec::new(),
+            walls: CdWalls::default(),
             step: 0,
             time: 0.0,
             grid: CellGrid::default(),
             pairs: PairList::default(),
-            walls: WallList::default(),
+            wall_list: WallList::default(),
             bodies,
         }
+    }
+
+    /// Puts the walls under `pressure` (None: fixed), each with mass `mass`.
+    pub fn set_walls(&mut self, pressure: Option<f64>, mass: f64) {
+        self.walls.pressure = pressure;
+        self.walls.mass = mass;
+        for w in 0..6 {
+            let moving = pressure.is_some() && !self.sbox.periodic[w / 2];
+            self.bodies.wall_inv_mass[w] = if moving { 1.0 / mass } else { 0.0 };
+            if !moving {
+                self.walls.vel[w] = 0.0;
+            }
+        }
+    }
+
+    /// Mean normal stress of the particles on wall w over the last step, Pa.
+    pub fn wall_stress(&self, w: usize) -> f64 {
+        self.walls.force[w] / crate::walls::Walls::area(&self.sbox, w)
     }
 
     /// Contacts on the current positions, with the gap term for velocities `v` (the
@@ -119,6 +160,7 @@ impl Cd {
                 .zip(&p.radius)
                 .map(|((v, w), r)| v.norm() + w.norm() * r)
                 .fold(0.0f64, f64::max)
+                .max(self.walls.vel.iter().fold(0.0f64, |a, v| a.max(v.abs())))
                 + self.params.gravity.norm() * dt;
         let alert = self.params.alert + 2.0 * vmax * dt;
         let cutoff = 2.0 * rmax + alert;
@@ -139,7 +181,7 @@ impl Cd {
             p.len(),
             &mut self.pairs,
         );
-        neighbor::build_walls(p, p.len(), &self.sbox, alert, &mut self.walls);
+        neighbor::build_walls(p, p.len(), &self.sbox, alert, &mut self.wall_list);
         let bias = |gap: f64, un: f64| (gap.max(0.0) + dt * (1.0 - theta) * un) / (theta * dt);
         let mut found: Vec<((u64, u64), Contact)> = Vec::new();
         for k in 0..self.pairs.a.len() {
@@ -166,9 +208,9 @@ impl Cd {
             );
             found.push(((p.id[a], p.id[b]), c));
         }
-        for k in 0..self.walls.p.len() {
-            let i = self.walls.p[k] as usize;
-            let w = self.walls.wall[k] as usize;
+        for k in 0..self.wall_list.p.len() {
+            let i = self.wall_list.p[k] as usize;
+            let w = self.wall_list.wall[k] as usize;
             let n = crate::walls::Walls::normal(w);
             let (axis, hi) = (w / 2, w % 2 == 1);
             let face = if hi {
@@ -181,10 +223,10 @@ impl Cd {
                 continue;
             }
             let arm = p.radius[i] + gap;
-            let un = -(p.v[i] + p.w[i].cross(&(n * arm))).dot(&n);
+            let un = self.walls.vel[w] - (p.v[i] + p.w[i].cross(&(n * arm))).dot(&n);
             let c = Contact::new(
                 i as u32,
-                FIXED,
+                WALL0 + w as u32,
                 n,
                 arm,
                 0.0,
@@ -225,7 +267,15 @@ impl Cd {
                 .map(|v| v + self.params.gravity * dt)
                 .collect(),
             w: self.p.w.clone(),
+            wall: self.walls.vel,
         };
+        // the pressure on the moving walls
+        if let Some(p) = self.walls.pressure {
+            for w in 0..6 {
+                let area = crate::walls::Walls::area(&self.sbox, w);
+                vel.wall[w] -= dt * p * area * self.bodies.wall_inv_mass[w];
+            }
+        }
         let solve = nlgs::solve(
             &self.bodies,
             &mut vel,
@@ -242,6 +292,21 @@ impl Cd {
         for i in 0..self.p.len() {
             self.p.x[i] += (vel.v[i] * theta + v_old[i] * (1.0 - theta)) * dt;
             self.p.x[i] = self.sbox.wrap(&self.p.x[i]);
+        }
+        for w in 0..6 {
+            let d = vel.wall[w] * dt;
+            if w % 2 == 0 {
+                self.sbox.lo[w / 2] -= d;
+            } else {
+                self.sbox.hi[w / 2] += d;
+            }
+        }
+        self.walls.vel = vel.wall;
+        self.walls.force = [0.0; 6];
+        for (c, r) in self.contacts.iter().zip(&self.r) {
+            if let Some(w) = nlgs::wall_of(c.b) {
+                self.walls.force[w] += r[0] / dt;
+            }
         }
         self.p.v = vel.v;
         self.p.w = vel.w;
@@ -264,7 +329,7 @@ impl Cd {
         let mut worst = 0.0f64;
         for (c, key) in self.contacts.iter().zip(&self.keys) {
             let a = c.a as usize;
-            let gap = if c.b == FIXED {
+            let gap = if nlgs::wall_of(c.b).is_some() {
                 let w = (u64::MAX - key.1) as usize;
                 let axis = w / 2;
                 let face = if w % 2 == 1 {
@@ -407,11 +472,10 @@ mod tests {
         assert!(cd.max_overlap() < 1e-9 * r);
     }
 
-    #[test]
-    fn a_loose_polydisperse_assembly_falls_and_settles_without_overlap() {
-        // 64 spheres of radii 0.5 to 1 mm (size ratio 2), jittered on a loose lattice,
-        // falling into a box under gravity
-        let mut rng = Pcg64::seed_from_u64(11);
+    /// 64 spheres of radii 0.5 to 1 mm (size ratio 2) jittered on a loose lattice in a
+    /// 9.6 mm cube (seeded).
+    fn loose(seed: u64) -> Particles {
+        let mut rng = Pcg64::seed_from_u64(seed);
         let mut p = Particles::default();
         let mut id = 1;
         for z in 0..4 {
@@ -421,10 +485,61 @@ mod tests {
                     let mut j = |k: usize| {
                         1.2e-3 + 2.4e-3 * k as f64 + 0.1e-3 * (rng.random::<f64>() - 0.5)
                     };
-                    p.push(id, r, 2600.0, V3::new(j(x), j(y), j(z) + 1e-3));
+                    p.push(id, r, 2600.0, V3::new(j(x), j(y), j(z)));
                     id += 1;
                 }
             }
+        }
+        p
+    }
+
+    #[test]
+    fn stress_controlled_walls_compact_a_loose_assembly_to_their_pressure() {
+        // no gravity; six walls under 100 Pa, each as heavy as the particles together
+        let p = loose(5);
+        let mass: f64 = p.mass.iter().sum();
+        let mut pr = params(1e-4);
+        pr.gravity = V3::zeros();
+        pr.solver.tolerance = 1e-6;
+        pr.solver.max_sweeps = 5_000;
+        let mut cd = Cd::new(p, walled([9.6e-3; 3]), pr);
+        cd.set_walls(Some(100.0), mass);
+        let v0 = cd.sbox.volume();
+        let mut steps = 0;
+        let settled = loop {
+            let rep = cd.step().unwrap();
+            steps += 1;
+            let ke: f64 = (0..cd.p.len())
+                .map(|i| 0.5 * cd.p.mass[i] * cd.p.v[i].norm_squared())
+                .sum();
+            let err = (0..6)
+                .map(|w| (cd.wall_stress(w) - 100.0).abs() / 100.0)
+                .fold(0.0, f64::max);
+            if rep.solve.converged && err < 1e-3 && ke < 1e-12 {
+                break true;
+            }
+            if steps >= 20_000 {
+                break false;
+            }
+        };
+        assert!(settled, "not static after {steps} steps");
+        assert!(cd.sbox.volume() < 0.8 * v0, "the box did not shrink");
+        assert!(cd.max_overlap() < 1e-3 * 0.5e-3);
+        let vs: f64 =
+            cd.p.radius
+                .iter()
+                .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
+                .sum();
+        let nu = vs / cd.sbox.volume();
+        assert!(nu > 0.45 && nu < 0.7, "solid fraction {nu}");
+    }
+
+    #[test]
+    fn a_loose_polydisperse_assembly_falls_and_settles_without_overlap() {
+        // the loose assembly, 1 mm higher, falling into a box under gravity
+        let mut p = loose(11);
+        for x in p.x.iter_mut() {
+            x.z += 1e-3;
         }
         let weight: f64 = p.mass.iter().sum::<f64>() * 9.81;
         let mut pr = params(2e-4);
