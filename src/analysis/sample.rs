@@ -167,8 +167,11 @@ impl Sample {
             id: particles.id,
         };
         for c in 0..m {
-            // a force-carrying row: an overlap, or a liquid bond across a gap
-            let carries = contacts.gap[c] < 0.0 || (wet && contacts.bonded[c] != 0);
+            // a force-carrying row: an overlap (MD), a non-zero force (CD contacts close at a
+            // gap of rounding size), or a liquid bond across a gap
+            let carries = contacts.gap[c] < 0.0
+                || contacts.fnormal[c] != 0.0
+                || (wet && contacts.bonded[c] != 0);
             if !carries {
                 continue;
             }

@@ -8,4 +8,5 @@
 
 pub mod local;
 pub mod nlgs;
+pub mod output;
 pub mod step;

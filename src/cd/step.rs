@@ -495,11 +495,13 @@ mod tests {
 
     #[test]
     fn stress_controlled_walls_compact_a_loose_assembly_to_their_pressure() {
-        // no gravity; six walls under 100 Pa, each as heavy as the particles together
+        // no gravity; six frictionless walls under 100 Pa (so that the wall stress is the
+        // sample's), each as heavy as the particles together
         let p = loose(5);
         let mass: f64 = p.mass.iter().sum();
         let mut pr = params(1e-4);
         pr.gravity = V3::zeros();
+        pr.mu_wall = 0.0;
         pr.solver.tolerance = 1e-6;
         pr.solver.max_sweeps = 5_000;
         let mut cd = Cd::new(p, walled([9.6e-3; 3]), pr);
@@ -509,13 +511,17 @@ mod tests {
         let settled = loop {
             let rep = cd.step().unwrap();
             steps += 1;
-            let ke: f64 = (0..cd.p.len())
-                .map(|i| 0.5 * cd.p.mass[i] * cd.p.v[i].norm_squared())
-                .sum();
             let err = (0..6)
                 .map(|w| (cd.wall_stress(w) - 100.0).abs() / 100.0)
                 .fold(0.0, f64::max);
-            if rep.solve.converged && err < 1e-3 && ke < 1e-12 {
+            // the box no longer deforms (the rate of change of its lengths: a rigid drift of
+            // the whole sample between frictionless walls never dies out, nor does a free
+            // rattler without gravity, so neither speeds nor kinetic energy are criteria)
+            let v = cd.walls.vel;
+            let rate = (0..3)
+                .map(|k| (v[2 * k] + v[2 * k + 1]).abs())
+                .fold(0.0, f64::max);
+            if rep.solve.converged && err < 1e-4 && rate < 1e-9 {
                 break true;
             }
             if steps >= 20_000 {
@@ -532,6 +538,26 @@ mod tests {
                 .sum();
         let nu = vs / cd.sbox.volume();
         assert!(nu > 0.45 && nu < 0.7, "solid fraction {nu}");
+        // the state file's view, analysed: static, so the particle stresses add up to the
+        // wall stress, and every force is compressive
+        let st = cd.state("", "compaction", true);
+        assert_eq!(st.meta.method, "cd");
+        let a = crate::analysis::analyze(
+            crate::analysis::Sample::from_state(st, std::path::Path::new("cd.h5"), "CD").unwrap(),
+        );
+        let s = &a.summary;
+        for ax in 0..3 {
+            let w = s.stress.wall_stress[ax].unwrap();
+            assert!((w - 100.0).abs() < 0.2, "axis {ax}: wall stress {w}");
+            let d = s.stress.relative_difference[ax].unwrap();
+            assert!(d.abs() < 1e-3, "axis {ax}: Σ V σ / V off by {d}");
+        }
+        assert_eq!(s.forces.tensile, 0);
+        assert!(
+            s.coordination.z > 1.0 && s.coordination.wall_contacts > 0,
+            "z = {}",
+            s.coordination.z
+        );
     }
 
     #[test]
