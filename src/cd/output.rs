@@ -13,24 +13,17 @@ impl Cd {
     pub fn state(&self, input: &str, stage: &str, converged: bool) -> State {
         let p = &self.p;
         let dt = self.params.dt;
-        let l = self.sbox.len();
         let mut c = ContactRows::default();
         let mut side_of: Vec<Vec<(usize, Side)>> = vec![Vec::new(); p.len()];
-        for ((ct, key), r) in self.contacts.iter().zip(&self.keys).zip(&self.r) {
+        for (k, ((ct, key), r)) in self
+            .contacts
+            .iter()
+            .zip(&self.keys)
+            .zip(&self.r)
+            .enumerate()
+        {
             let a = ct.a as usize;
-            let gap = match nlgs::wall_of(ct.b) {
-                Some(w) => crate::walls::Walls::distance(&self.sbox, w, &p.x[a]) - p.radius[a],
-                None => {
-                    let b = ct.b as usize;
-                    let mut d = p.x[b] - p.x[a];
-                    for k in 0..3 {
-                        if self.sbox.periodic[k] {
-                            d[k] -= (d[k] / l[k]).round() * l[k];
-                        }
-                    }
-                    d.norm() - p.radius[a] - p.radius[b]
-                }
-            };
+            let gap = self.gap(k);
             if r[0] == 0.0 && gap >= 0.0 {
                 continue;
             }

@@ -324,22 +324,20 @@ impl Cd {
     /// Largest overlap now (brute force over the last step's contacts: they include every
     /// pair that could touch).
     pub fn max_overlap(&self) -> f64 {
-        let p = &self.p;
-        let l = self.sbox.len();
-        let mut worst = 0.0f64;
-        for (c, key) in self.contacts.iter().zip(&self.keys) {
-            let a = c.a as usize;
-            let gap = if nlgs::wall_of(c.b).is_some() {
-                let w = (u64::MAX - key.1) as usize;
-                let axis = w / 2;
-                let face = if w % 2 == 1 {
-                    self.sbox.hi[axis]
-                } else {
-                    self.sbox.lo[axis]
-                };
-                (face - p.x[a][axis]).abs() - p.radius[a]
-            } else {
+        (0..self.contacts.len())
+            .map(|k| -self.gap(k))
+            .fold(0.0f64, f64::max)
+    }
+
+    /// The gap of contact k on the current positions (negative: overlap), m.
+    pub fn gap(&self, k: usize) -> f64 {
+        let (p, c) = (&self.p, &self.contacts[k]);
+        let a = c.a as usize;
+        match nlgs::wall_of(c.b) {
+            Some(w) => crate::walls::Walls::distance(&self.sbox, w, &p.x[a]) - p.radius[a],
+            None => {
                 let b = c.b as usize;
+                let l = self.sbox.len();
                 let mut d = p.x[b] - p.x[a];
                 for k in 0..3 {
                     if self.sbox.periodic[k] {
@@ -347,10 +345,8 @@ impl Cd {
                     }
                 }
                 d.norm() - p.radius[a] - p.radius[b]
-            };
-            worst = worst.max(-gap);
+            }
         }
-        worst
     }
 
     /// Mean normal contact forces of the last step, `r_n / dt`, N.
