@@ -1,11 +1,14 @@
 //! The reference CD workload (inputs/bench/README.md): one Moreau–Jean step of the jammed
 //! 8,000-sphere packing, cold-started, solved by nonlinear Gauss–Seidel to a natural-map
-//! residual of 1e-4 and of 1e-6 (at most 10,000 sweeps). Prints the sweeps, the time, the
-//! contact-iterations per second, the contacts carrying load and the sum of the normal
-//! impulses, beside the reference library's figures. Run with `cargo bench --bench cd_step`.
+//! residual of 1e-2 … 1e-6 (at most 10,000 sweeps). Prints, per tolerance, the sweeps, the
+//! time, the contact-iterations per second, the contacts carrying load, the sum of the normal
+//! impulses and the force statistics of the solution (β, fraction below the mean): what one
+//! more digit costs and what it changes. The reference library's figures follow. Run with
+//! `cargo bench --bench cd_step`.
 
 use std::time::Instant;
 
+use granmpi::analysis::pdf;
 use granmpi::cd::nlgs::{self, Bodies, Contact, Settings, Velocities};
 use granmpi::io::csv;
 use granmpi::particles::V3;
@@ -61,9 +64,9 @@ fn main() {
         contacts.len(),
         alert
     );
-    println!("| tolerance | sweeps | converged | residual | time (s) | contact-iterations/s | loaded contacts | sum r_n (N s) |");
-    println!("|---|---|---|---|---|---|---|---|");
-    for tol in [1e-4, 1e-6] {
+    println!("| tolerance | sweeps | converged | residual | time (s) | contact-iterations/s | loaded contacts | sum r_n (N s) | beta | below the mean |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for tol in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {
         let mut vel = free.clone();
         let mut r = vec![[0.0; 3]; contacts.len()];
         let s = Settings {
@@ -74,14 +77,22 @@ fn main() {
         let t = Instant::now();
         let rep = nlgs::solve(&bodies, &mut vel, &contacts, &mut r, &s);
         let secs = t.elapsed().as_secs_f64();
-        let loaded = r.iter().filter(|r| r[0] > 0.0).count();
-        let sum: f64 = r.iter().map(|r| r[0]).sum();
+        let loaded: Vec<f64> = r.iter().map(|r| r[0]).filter(|&f| f > 0.0).collect();
+        let sum: f64 = loaded.iter().sum();
+        // the force statistics of the solution: what each digit of tolerance changes
+        let mean = sum / loaded.len() as f64;
+        let x: Vec<f64> = loaded.iter().map(|f| f / mean).collect();
+        let beta = pdf::exponential_fit(&x, 1.0, f64::INFINITY, None)
+            .map_or("-".into(), |f| format!("{:.3} ± {:.3}", f.rate, f.error));
+        let below = x.iter().filter(|&&v| v < 1.0).count() as f64 / x.len() as f64;
         println!(
-            "| {tol:e} | {} | {} | {:.3e} | {secs:.2} | {:.2} M | {loaded} | {sum:.4e} |",
+            "| {tol:e} | {} | {} | {:.3e} | {secs:.2} | {:.2} M | {} | {sum:.4e} | {beta} | {:.1}% |",
             rep.sweeps,
             rep.converged,
             rep.residual,
-            (contacts.len() * rep.sweeps) as f64 / secs / 1e6
+            (contacts.len() * rep.sweeps) as f64 / secs / 1e6,
+            loaded.len(),
+            100.0 * below
         );
     }
     println!("reference library (Siconos 4.x fc3d_nsgs, one core): 1e-4 in 4,187 sweeps, 31.6 s, 3.0 M contact-iterations/s, about 20,950 loaded contacts, sum r_n 6.105e-3 N s (6.143e-3 after 10,000 sweeps); 1e-6 not reached in 10,000 sweeps");

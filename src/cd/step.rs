@@ -468,6 +468,65 @@ mod tests {
         assert!(cd.max_overlap() < 1e-9 * r);
     }
 
+    #[test]
+    fn a_tall_column_and_a_size_ratio_of_ten_stay_stable() {
+        // a column of 30 spheres on the floor, then a big sphere (radius 10 ×) resting on a
+        // layer of 9 small ones: finite, admissible, carrying their weights
+        let r = 0.5e-3;
+        let mut p = Particles::default();
+        for k in 0..30 {
+            p.push(
+                k + 1,
+                r,
+                2600.0,
+                V3::new(3e-3, 3e-3, r + 2.0 * r * k as f64),
+            );
+        }
+        let m = p.mass[0];
+        let mut pr = params(1e-4);
+        pr.solver.tolerance = 1e-6;
+        pr.solver.max_sweeps = 100_000;
+        let mut cd = Cd::new(p, walled([6e-3, 6e-3, 4e-2]), pr);
+        for _ in 0..20 {
+            let rep = cd.step().unwrap();
+            assert!(rep.solve.converged, "{rep:?}");
+        }
+        let floor = floor_force(&cd);
+        assert!((floor - 30.0 * m * 9.81).abs() < 1e-4 * floor, "{floor}");
+        assert!(cd.max_overlap() < 1e-9 * r);
+        // size ratio 10: 9 small spheres in a square on the floor, the big one above the
+        // middle one, touching it
+        let (rs, rb) = (0.5e-3, 5e-3);
+        let mut p = Particles::default();
+        let mut id = 1;
+        for y in 0..3 {
+            for x in 0..3 {
+                let c = |i: usize| 10e-3 + 2.0 * rs * (i as f64 - 1.0);
+                p.push(id, rs, 2600.0, V3::new(c(x), c(y), rs));
+                id += 1;
+            }
+        }
+        p.push(id, rb, 2600.0, V3::new(10e-3, 10e-3, 2.0 * rs + rb));
+        let weight: f64 = p.mass.iter().sum::<f64>() * 9.81;
+        let mut cd = Cd::new(p, walled([2e-2, 2e-2, 3e-2]), pr);
+        for _ in 0..200 {
+            let rep = cd.step().unwrap();
+            assert!(rep.solve.residual.is_finite(), "{rep:?}");
+            assert!(rep.max_overlap < 1e-3 * rs, "{rep:?}");
+        }
+        assert!(cd.r.iter().flatten().all(|v| v.is_finite()));
+        for (c, r) in cd.contacts.iter().zip(&cd.r) {
+            assert!(r[0] >= 0.0 && r[1].hypot(r[2]) <= c.mu * r[0] * (1.0 + 1e-9) + 1e-18);
+        }
+        // the big sphere may roll off its small support; whatever it does, the floor never
+        // carries more than the weight plus the impact of the fall
+        let floor = floor_force(&cd);
+        assert!(
+            floor.is_finite() && floor > 0.0 && floor < 10.0 * weight,
+            "{floor} vs {weight}"
+        );
+    }
+
     /// 64 spheres of radii 0.5 to 1 mm (size ratio 2) jittered on a loose lattice in a
     /// 9.6 mm cube (seeded).
     fn loose(seed: u64) -> Particles {
