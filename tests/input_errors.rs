@@ -637,3 +637,51 @@ fn balance_weight_unknown() {
         },
     );
 }
+
+#[test]
+fn triaxial_periodic_lateral() {
+    refused(
+        "triaxial_periodic_lateral.in",
+        Expect {
+            line: Some(25),
+            key: Some("stage[1].kind"),
+            says: &["a triaxial stage needs walls on all three axes"],
+        },
+    );
+}
+
+#[test]
+fn triaxial_strain_high() {
+    refused(
+        "triaxial_strain_high.in",
+        Expect {
+            line: Some(28),
+            key: Some("stage[1].strain"),
+            says: &["must be in (0, 0.5], got 0.8"],
+        },
+    );
+}
+
+#[test]
+fn triaxial_key_in_compaction() {
+    refused(
+        "triaxial_key_in_compaction.in",
+        Expect {
+            line: Some(23),
+            key: Some("stage[0].axis"),
+            says: &["is not a key of a \"compaction\" stage", "allowed keys"],
+        },
+    );
+}
+
+#[test]
+fn triaxial_without_pressure() {
+    refused(
+        "triaxial_without_pressure.in",
+        Expect {
+            line: Some(20),
+            key: Some("stage[0].pressure"),
+            says: &["is missing", "lateral pressure"],
+        },
+    );
+}

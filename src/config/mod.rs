@@ -136,6 +136,19 @@ pub enum StageKind {
     },
     /// Distributes the liquid over the pairs (no steps): the stages before are dry.
     Wet,
+    /// Triaxial loading: the two walls of `axis` move inwards at a constant speed (the
+    /// strain rate times half the axis length at the start), the lateral walls hold
+    /// `pressure` (servo), until the axial strain reaches `strain`.
+    Triaxial {
+        /// The compressed axis (0 x, 1 y, 2 z).
+        axis: usize,
+        /// Axial strain rate, 1/s.
+        strain_rate: f64,
+        /// Lateral pressure, Pa (None: the last stage's).
+        pressure: Option<f64>,
+        /// Final axial strain.
+        strain: f64,
+    },
 }
 
 /// A stage with its equilibrium thresholds.
@@ -877,6 +890,7 @@ fn stage(
                 "compaction" => "`kind`, `name`, `pressure`, `pressure_tolerance`, `max_unbalanced`, `max_ke_ratio`, `max_ke_per_particle`, `max_steps`, `check_every`",
                 "relaxation" => "`kind`, `name`, `walls`, `pressure` (with walls = \"servo\"), `max_unbalanced`, `max_ke_ratio`, `max_ke_per_particle`, `max_steps`, `check_every`",
                 "wet" => "`kind`, `name`",
+                "triaxial" => "`kind`, `name`, `axis`, `strain_rate`, `strain`, `pressure` (lateral; default the last one), `max_steps`",
                 _ => "`kind`, `name`, `steps`, `walls`, `pressure` (with walls = \"servo\"), `check_every`",
             };
             Err(c.err(
@@ -931,7 +945,97 @@ fn stage(
             )),
         }
     };
+    // the triaxial keys belong to triaxial stages only
+    if s.kind != "triaxial" {
+        for (k, set) in [
+            ("axis", s.axis.is_some()),
+            ("strain_rate", s.strain_rate.is_some()),
+            ("strain", s.strain.is_some()),
+        ] {
+            not_for(k, set, s.kind.as_str())?;
+        }
+    }
     let kind = match s.kind.as_str() {
+        "triaxial" => {
+            for (k, set) in [
+                ("steps", s.steps.is_some()),
+                ("walls", s.walls.is_some()),
+                ("pressure_tolerance", s.pressure_tolerance.is_some()),
+                ("max_unbalanced", s.max_unbalanced.is_some()),
+                ("max_ke_ratio", s.max_ke_ratio.is_some()),
+                ("max_ke_per_particle", s.max_ke_per_particle.is_some()),
+                ("check_every", s.check_every.is_some()),
+            ] {
+                not_for(k, set, "triaxial")?;
+            }
+            let axis_name = c.required(
+                &key("axis"),
+                s.axis.clone(),
+                "for a triaxial stage: the compressed axis, \"x\", \"y\" or \"z\"",
+            )?;
+            let axis = match axis_name.as_str() {
+                "x" => 0,
+                "y" => 1,
+                "z" => 2,
+                o => {
+                    return Err(c.err(
+                        &key("axis"),
+                        format!("unknown axis \"{o}\"; allowed: \"x\", \"y\", \"z\""),
+                    ))
+                }
+            };
+            if (0..3).any(|k| periodic[k]) {
+                return Err(c.err(
+                    &key("kind"),
+                    "a triaxial stage needs walls on all three axes (box.boundary = [\"walls\", \"walls\", \"walls\"]): two axial walls that move, four lateral walls that hold the pressure",
+                ));
+            }
+            let rate = c.required(
+                &key("strain_rate"),
+                s.strain_rate,
+                "for a triaxial stage: the axial strain rate in 1/s, a number > 0",
+            )?;
+            if !(rate.is_finite() && rate > 0.0) {
+                return Err(c.err(
+                    &key("strain_rate"),
+                    format!("must be a finite strain rate > 0 (1/s), got {rate}"),
+                ));
+            }
+            let strain = c.required(
+                &key("strain"),
+                s.strain,
+                "for a triaxial stage: the final axial strain (L0 - L)/L0, in (0, 0.5]",
+            )?;
+            if !(strain > 0.0 && strain <= 0.5) {
+                return Err(c.err(
+                    &key("strain"),
+                    format!("must be in (0, 0.5], got {strain}"),
+                ));
+            }
+            let pressure = match s.pressure {
+                Some(p) if p.is_finite() && p > 0.0 => Some(p),
+                Some(p) => {
+                    return Err(c.err(
+                        &key("pressure"),
+                        format!("the lateral pressure must be a finite pressure > 0 Pa, got {p}"),
+                    ))
+                }
+                None if *have_pressure => None,
+                None => {
+                    return Err(c.err(
+                        &key("pressure"),
+                        "is missing: a triaxial stage needs the lateral pressure (Pa), or an earlier compaction stage whose pressure it keeps",
+                    ))
+                }
+            };
+            *have_pressure = true;
+            StageKind::Triaxial {
+                axis,
+                strain_rate: rate,
+                pressure,
+                strain,
+            }
+        }
         "compaction" => {
             not_for("steps", s.steps.is_some(), "compaction")?;
             not_for("walls", s.walls.is_some(), "compaction")?;
@@ -1015,7 +1119,7 @@ fn stage(
             return Err(c.err(
                 &key("kind"),
                 format!(
-                    "unknown stage kind \"{k}\"; allowed: \"compaction\", \"relaxation\", \"run\", \"wet\""
+                    "unknown stage kind \"{k}\"; allowed: \"compaction\", \"relaxation\", \"run\", \"triaxial\", \"wet\""
                 ),
             ))
         }

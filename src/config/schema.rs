@@ -226,7 +226,8 @@ pub struct MdIn {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StageIn {
-    /// `"compaction"`, `"relaxation"`, `"run"` or `"wet"` (distribute the liquid).
+    /// `"compaction"`, `"relaxation"`, `"run"`, `"triaxial"` or `"wet"` (distribute the
+    /// liquid).
     pub kind: String,
     /// Name for the log (default: the kind and its index).
     pub name: Option<String>,
@@ -250,6 +251,13 @@ pub struct StageIn {
     pub walls: Option<String>,
     /// Steps between two equilibrium checks (default 100).
     pub check_every: Option<u64>,
+    /// Triaxial stage: the compressed axis, `"x"`, `"y"` or `"z"`.
+    pub axis: Option<String>,
+    /// Triaxial stage: the axial strain rate, 1/s (> 0; the axial walls move at a constant
+    /// speed, `strain_rate × L0 / 2` each).
+    pub strain_rate: Option<f64>,
+    /// Triaxial stage: the axial strain at which it ends, `(L0 − L) / L0`, in (0, 0.5].
+    pub strain: Option<f64>,
 }
 
 /// `[output]`

@@ -11,6 +11,7 @@ use crate::exact::ExactSum;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State, WetMeta};
 use crate::laws::{CohesionLaw, NormalLaw, TangentialLaw};
 use crate::md::{Md, Stats, StepError};
+use crate::walls::Walls;
 
 /// Writes a state file (collective); given by the application so that the protocol does
 /// not know about MPI.
@@ -343,6 +344,12 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             StageKind::Run {
                 walls, pressure, ..
             } => (held(walls, pressure), false),
+            StageKind::Triaxial { pressure, .. } => {
+                if let Some(p) = pressure {
+                    last_pressure = Some(*p);
+                }
+                (last_pressure, false)
+            }
             StageKind::Wet => {
                 log.line(&format!(
                     "# stage {} \"{}\": {}",
@@ -375,6 +382,23 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             }
         };
         md.walls.target = target;
+        // triaxial: the two axial walls move inwards at a constant speed
+        let triaxial = match &stage.kind {
+            StageKind::Triaxial {
+                axis,
+                strain_rate,
+                strain,
+                ..
+            } => {
+                let l0 = md.sbox.len();
+                let v = strain_rate * 0.5 * l0[*axis];
+                md.walls.imposed[2 * *axis] = Some(v);
+                md.walls.imposed[2 * *axis + 1] = Some(-v);
+                Some(Triaxial::new(*axis, *strain, &md.sbox))
+            }
+            _ => None,
+        };
+        let mut triaxial = triaxial;
         md.walls.update_servo(&md.sbox, kn, md.dt);
         log.line(&format!(
             "# stage {} \"{}\": {}",
@@ -401,7 +425,16 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             match &stage.kind {
                 StageKind::Run { steps, .. } if done >= *steps => break,
                 _ if equilibrium && done >= stage.max_steps => break,
+                StageKind::Triaxial { .. } if done >= stage.max_steps => {
+                    converged = false;
+                    break;
+                }
                 _ => {}
+            }
+            if let Some(t) = &triaxial {
+                if t.axial_strain(&md.sbox) >= t.strain {
+                    break;
+                }
             }
             if let Err(e) = md.step(comm) {
                 let file = out_dir.join("last_good.h5");
@@ -449,6 +482,9 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 t_rate = Instant::now();
                 rate_steps = 0;
                 good.clone_from(md);
+                if let Some(t) = &mut triaxial {
+                    t.record(md.step, md.time, &md.walls, &md.sbox);
+                }
             }
             if scene.output.save_every > 0 && md.step % scene.output.save_every == 0 {
                 save(
@@ -467,6 +503,35 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             }
         }
         let stats = md.stats(comm);
+        if let Some(mut t) = triaxial.take() {
+            md.walls.imposed = [None; 6];
+            t.record(md.step, md.time, &md.walls, &md.sbox);
+            let last = t.rows.last().copied().unwrap_or_default();
+            log.line(&format!(
+                "# stage {} \"{}\": axial strain {:.5}, volumetric strain {:.5}, axial stress {:.6e} Pa, lateral {:.6e} Pa, q {:.6e} Pa, q/p {:.4}; table triaxial-{}.csv",
+                si + 1,
+                stage.name,
+                last.axial_strain,
+                last.volumetric_strain,
+                last.axial_stress,
+                last.lateral_stress,
+                last.axial_stress - last.lateral_stress,
+                last.q_over_p(),
+                si + 1
+            ));
+            // rank 0 writes; every rank learns whether it could (no rank runs on alone)
+            let file = out_dir.join(format!("triaxial-{}.csv", si + 1));
+            let written = if comm.rank() == 0 {
+                t.write(&file)
+            } else {
+                Ok(())
+            };
+            if comm.all_gather(&[written.is_err() as u64])[0][0] != 0 {
+                return Err(RunError::Io(written.err().unwrap_or_else(|| {
+                    format!("{}: rank 0 could not write it", file.display())
+                })));
+            }
+        }
         if !converged {
             all_converged = false;
             log.line(&format!(
@@ -481,6 +546,8 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 match &stage.kind {
                     StageKind::Compaction { pressure, tolerance } =>
                         format!(", wall stress error {:.3e} (max {:.1e})", md.walls.stress_error(&md.sbox, *pressure), tolerance),
+                    StageKind::Triaxial { strain, .. } =>
+                        format!("; the axial strain {strain} was not reached"),
                     _ => String::new(),
                 }
             ));
@@ -652,5 +719,115 @@ fn describe_kind(stage: &Stage) -> String {
             pressure.map(|p| format!(" at {p} Pa")).unwrap_or_default()
         ),
         StageKind::Wet => "the liquid is distributed over the pairs; bonds form from now on".into(),
+        StageKind::Triaxial {
+            axis,
+            strain_rate,
+            pressure,
+            strain,
+        } => format!(
+            "triaxial loading along {}: the axial walls move in at a strain rate of {strain_rate} 1/s up to an axial strain of {strain}, the lateral walls hold {} (at most {} steps)",
+            ["x", "y", "z"][*axis],
+            pressure.map_or("the last pressure".to_string(), |p| format!("{p} Pa")),
+            stage.max_steps
+        ),
+    }
+}
+
+/// One row of a triaxial stage's table.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TriaxialRow {
+    /// Step.
+    pub step: u64,
+    /// Time, s.
+    pub time: f64,
+    /// `(L0 − L) / L0` along the axis.
+    pub axial_strain: f64,
+    /// `(V0 − V) / V0`.
+    pub volumetric_strain: f64,
+    /// Mean stress on the two axial walls, Pa.
+    pub axial_stress: f64,
+    /// Mean stress on the four lateral walls, Pa.
+    pub lateral_stress: f64,
+}
+
+impl TriaxialRow {
+    /// `q / p` with `q = σ_a − σ_l`, `p = (σ_a + 2 σ_l) / 3`.
+    pub fn q_over_p(&self) -> f64 {
+        let p = (self.axial_stress + 2.0 * self.lateral_stress) / 3.0;
+        (self.axial_stress - self.lateral_stress) / p
+    }
+}
+
+/// The record of a triaxial stage: the starting box and a row per log line.
+#[derive(Debug, Clone)]
+pub struct Triaxial {
+    /// Compressed axis.
+    pub axis: usize,
+    /// Final axial strain.
+    pub strain: f64,
+    l0: f64,
+    v0: f64,
+    /// Rows.
+    pub rows: Vec<TriaxialRow>,
+}
+
+impl Triaxial {
+    /// A record starting from `sbox`.
+    pub fn new(axis: usize, strain: f64, sbox: &crate::domain::SimBox) -> Self {
+        Triaxial {
+            axis,
+            strain,
+            l0: sbox.len()[axis],
+            v0: sbox.volume(),
+            rows: Vec::new(),
+        }
+    }
+
+    /// The axial strain of `sbox`.
+    pub fn axial_strain(&self, sbox: &crate::domain::SimBox) -> f64 {
+        (self.l0 - sbox.len()[self.axis]) / self.l0
+    }
+
+    /// Adds a row.
+    pub fn record(&mut self, step: u64, time: f64, walls: &Walls, sbox: &crate::domain::SimBox) {
+        let a = self.axis;
+        let axial = 0.5 * (walls.stress(sbox, 2 * a) + walls.stress(sbox, 2 * a + 1));
+        let lateral = (0..6)
+            .filter(|w| w / 2 != a)
+            .map(|w| walls.stress(sbox, w))
+            .sum::<f64>()
+            / 4.0;
+        self.rows.push(TriaxialRow {
+            step,
+            time,
+            axial_strain: self.axial_strain(sbox),
+            volumetric_strain: (self.v0 - sbox.volume()) / self.v0,
+            axial_stress: axial,
+            lateral_stress: lateral,
+        });
+    }
+
+    /// Writes the table as CSV, whole or not at all.
+    pub fn write(&self, path: &Path) -> Result<(), String> {
+        let mut s = String::from(
+            "step,time,axial_strain,volumetric_strain,axial_stress,lateral_stress,q,q_over_p\n",
+        );
+        for r in &self.rows {
+            s.push_str(&format!(
+                "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
+                r.step,
+                r.time,
+                r.axial_strain,
+                r.volumetric_strain,
+                r.axial_stress,
+                r.lateral_stress,
+                r.axial_stress - r.lateral_stress,
+                r.q_over_p()
+            ));
+        }
+        let tmp = path.with_extension("csv.partial");
+        std::fs::write(&tmp, s)
+            .and_then(|_| std::fs::rename(&tmp, path))
+            .map_err(|e| format!("{}: {e}", path.display()))
     }
 }

@@ -38,6 +38,8 @@ pub struct Walls {
     pub active: [bool; 6],
     /// `I / (√ρ <d>)`: the strain rate per √p, 1/(s √Pa).
     pub rate_scale: f64,
+    /// Walls moved at an imposed signed velocity instead of the servo (triaxial loading).
+    pub imposed: [Option<f64>; 6],
 }
 
 impl Walls {
@@ -56,6 +58,7 @@ impl Walls {
             max_speed,
             active,
             rate_scale,
+            imposed: [None; 6],
         }
     }
 
@@ -118,6 +121,10 @@ impl Walls {
         for w in 0..6 {
             self.vel[w] = 0.0;
             if !self.active[w] {
+                continue;
+            }
+            if let Some(v) = self.imposed[w] {
+                self.vel[w] = v;
                 continue;
             }
             let Some(p) = self.target else { continue };
