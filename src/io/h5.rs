@@ -444,7 +444,9 @@ fn collective_write<T: H5Type>(
     let rows = data.len() / width.max(1);
     let dtype = hdf5::Datatype::from_type::<T>()?;
     let fspace = ds.space()?;
-    unsafe {
+    // raw HDF5 calls: under the crate's library lock, as its own calls are (HDF5 is not
+    // thread-safe, and tests write files from several threads of one process)
+    hdf5::sync::sync(|| unsafe {
         let nd = shape.len();
         let mut start = vec![0u64; nd];
         let mut count: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
@@ -483,8 +485,8 @@ fn collective_write<T: H5Type>(
         if rc < 0 {
             return Err(hdf5::Error::from("H5Dwrite failed"));
         }
-    }
-    Ok(())
+        Ok(())
+    })
 }
 
 /// Reads a state file (any driver wrote it; read serially).
