@@ -194,6 +194,15 @@ fn mat(s: &[f64; 9]) -> Matrix3<f64> {
     Matrix3::from_row_slice(s)
 }
 
+/// The fit of `exp(−α |fn|/f0)` to one side of the forces over f0 `y`: `side` = 1 the
+/// compressive side on `[0, ∞)`, −1 the tensile side on `[0, 1]` (the cut at −f0), with the
+/// χ² against that side's own pdf.
+pub fn side_fit(y: &[f64], side: f64) -> Option<ExpFit> {
+    let v: Vec<f64> = y.iter().map(|x| side * x).filter(|&x| x > 0.0).collect();
+    let to = if side > 0.0 { f64::INFINITY } else { 1.0 };
+    pdf::exponential_fit(&v, 0.0, to, Some(&pdf::linear(&v, pdf::bin_width(&v))))
+}
+
 /// Computes every statistic of a sample.
 pub fn analyze(sample: Sample) -> Analysis {
     let s = &sample;
@@ -237,8 +246,6 @@ pub fn analyze(sample: Sample) -> Analysis {
             let y: Vec<f64> = s.fnormal.iter().map(|f| f / w.f0).collect();
             let hy = pdf::bin_width(&y);
             let p = pdf::linear(&y, hy);
-            let t: Vec<f64> = y.iter().filter(|&&v| v < 0.0).map(|v| -v).collect();
-            let yc: Vec<f64> = y.iter().copied().filter(|&v| v > 0.0).collect();
             // the fits see each side alone; their fractions are of that side
             let wf = WetForces {
                 f0: w.f0,
@@ -250,18 +257,8 @@ pub fn analyze(sample: Sample) -> Analysis {
                     p.at(-0.5 * hy).map_or(0.0, |v| v.0),
                     p.at(0.0).map_or(0.0, |v| v.0),
                 ],
-                alpha_compressive: pdf::exponential_fit(
-                    &yc,
-                    0.0,
-                    f64::INFINITY,
-                    Some(&pdf::linear(&yc, pdf::bin_width(&yc))),
-                ),
-                alpha_tensile: pdf::exponential_fit(
-                    &t,
-                    0.0,
-                    1.0,
-                    Some(&pdf::linear(&t, pdf::bin_width(&t))),
-                ),
+                alpha_compressive: side_fit(&y, 1.0),
+                alpha_tensile: side_fit(&y, -1.0),
             };
             (Some(wf), Some(p))
         }

@@ -344,16 +344,22 @@ pub fn overlay(all: &[Analysis]) -> Option<Overlay> {
     let over_f0 = all
         .iter()
         .map(|a| {
+            let label = a.summary.label.clone();
+            // a wet file on its own f0 has all of it already
+            if let (Some(w), Some(pdf)) = (&a.summary.wet_forces, &a.force_pdf_f0) {
+                if w.f0 == f0 {
+                    return OverF0 {
+                        label,
+                        alpha_compressive: w.alpha_compressive,
+                        max: w.max,
+                        pdf: pdf.clone(),
+                    };
+                }
+            }
             let y: Vec<f64> = a.sample.fnormal.iter().map(|f| f / f0).collect();
-            let yc: Vec<f64> = y.iter().copied().filter(|&v| v > 0.0).collect();
             OverF0 {
-                label: a.summary.label.clone(),
-                alpha_compressive: super::pdf::exponential_fit(
-                    &yc,
-                    0.0,
-                    f64::INFINITY,
-                    Some(&super::pdf::linear(&yc, super::pdf::bin_width(&yc))),
-                ),
+                label,
+                alpha_compressive: super::side_fit(&y, 1.0),
                 max: y.iter().copied().fold(f64::NAN, f64::max),
                 pdf: super::pdf::linear(&y, super::pdf::bin_width(&y)),
             }
