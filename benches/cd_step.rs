@@ -23,14 +23,12 @@ fn main() {
     let centre = V3::repeat(0.5 * (lo + hi));
     let mean_d = 2.0 * p.radius.iter().sum::<f64>() / n as f64;
     let alert = 1e-3 * mean_d;
-    let mut bodies = Bodies::default();
-    for i in 0..n {
-        let m = p.density[i] * 4.0 / 3.0 * std::f64::consts::PI * p.radius[i].powi(3);
-        bodies.inv_mass.push(1.0 / m);
-        bodies
-            .inv_inertia
-            .push(1.0 / (0.4 * m * p.radius[i] * p.radius[i]));
-    }
+    // masses from the CSV (density × volume), inertia 2/5 m R²: as the particle store has them
+    let bodies = Bodies {
+        inv_mass: &p.inv_mass,
+        inv_inertia: &p.inv_inertia,
+        wall_inv_mass: [0.0; 6],
+    };
     // contacts: every pair closer than the alert distance, periodic images included
     let mut contacts = Vec::new();
     for a in 0..n {

@@ -29,13 +29,13 @@ pub fn wall_of(b: u32) -> Option<usize> {
     (WALL0..FIXED).contains(&b).then(|| (b - WALL0) as usize)
 }
 
-/// Inverse masses and inertias of the bodies.
-#[derive(Debug, Clone, Default)]
-pub struct Bodies {
+/// Inverse masses and inertias of the bodies (borrowed from the particle store).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Bodies<'a> {
     /// 1/m.
-    pub inv_mass: Vec<f64>,
+    pub inv_mass: &'a [f64],
     /// 1/I (spheres: I = 2/5 m R²).
-    pub inv_inertia: Vec<f64>,
+    pub inv_inertia: &'a [f64],
     /// 1/M of each wall (0: a fixed wall).
     pub wall_inv_mass: [f64; 6],
 }
@@ -138,7 +138,7 @@ pub struct Delassus {
 
 impl Delassus {
     /// The diagonal blocks of `contacts` on `bodies`.
-    pub fn new(bodies: &Bodies, contacts: &[Contact]) -> Self {
+    pub fn new(bodies: &Bodies<'_>, contacts: &[Contact]) -> Self {
         let mut d = Delassus::default();
         for c in contacts {
             let (ma, ia) = (
@@ -186,7 +186,7 @@ fn local_velocity(c: &Contact, vel: &Velocities) -> [f64; 3] {
 
 /// Applies the impulse change `dr` (local) of contact c to the velocities.
 #[inline]
-fn apply(c: &Contact, bodies: &Bodies, vel: &mut Velocities, dr: [f64; 3]) {
+fn apply(c: &Contact, bodies: &Bodies<'_>, vel: &mut Velocities, dr: [f64; 3]) {
     let p = c.n * dr[0] + c.t1 * dr[1] + c.t2 * dr[2]; // on b; −p on a
     let a = c.a as usize;
     vel.v[a] -= p * bodies.inv_mass[a];
@@ -201,7 +201,7 @@ fn apply(c: &Contact, bodies: &Bodies, vel: &mut Velocities, dr: [f64; 3]) {
 }
 
 /// Sets the velocities to `free + M⁻¹ Σ H r` (the warm start's velocities).
-pub fn apply_all(bodies: &Bodies, vel: &mut Velocities, contacts: &[Contact], r: &[[f64; 3]]) {
+pub fn apply_all(bodies: &Bodies<'_>, vel: &mut Velocities, contacts: &[Contact], r: &[[f64; 3]]) {
     for (c, r) in contacts.iter().zip(r) {
         apply(c, bodies, vel, *r);
     }
@@ -209,7 +209,7 @@ pub fn apply_all(bodies: &Bodies, vel: &mut Velocities, contacts: &[Contact], r:
 
 /// One Gauss–Seidel sweep; returns `(Σ|Δr|, Σ|r|)` (normal and tangential, 1-norm).
 pub fn sweep(
-    bodies: &Bodies,
+    bodies: &Bodies<'_>,
     vel: &mut Velocities,
     contacts: &[Contact],
     w: &Delassus,
@@ -263,7 +263,7 @@ pub fn velocity_norm(contacts: &[Contact], vel: &Velocities) -> f64 {
 /// Solves the step: `vel` holds the free velocities on entry and the end-of-step velocities
 /// on return; `r` the warm start on entry and the impulses on return.
 pub fn solve(
-    bodies: &Bodies,
+    bodies: &Bodies<'_>,
     vel: &mut Velocities,
     contacts: &[Contact],
     r: &mut [[f64; 3]],
@@ -321,8 +321,8 @@ mod tests {
     fn on_the_floor(m: f64, v: V3, mu: f64) -> (Velocities, [f64; 3]) {
         let (im, ii) = sphere(m, 0.5);
         let b = Bodies {
-            inv_mass: vec![im],
-            inv_inertia: vec![ii],
+            inv_mass: &[im],
+            inv_inertia: &[ii],
             ..Default::default()
         };
         let mut vel = Velocities {
@@ -363,8 +363,8 @@ mod tests {
         // at 1 m/s: the lid stops (perfectly inelastic), the sphere stays, r_n = M v
         let (im, ii) = sphere(1.0, 0.5);
         let mut b = Bodies {
-            inv_mass: vec![im],
-            inv_inertia: vec![ii],
+            inv_mass: &[im],
+            inv_inertia: &[ii],
             ..Default::default()
         };
         b.wall_inv_mass[5] = 1.0 / 3.0;
@@ -389,13 +389,9 @@ mod tests {
 
     /// A column of n equal spheres (mass 1, radius 1/2) on a fixed floor, each with free
     /// velocity −g_dt along z: bodies, velocities, contacts (sphere k on k − 1, n downwards).
-    fn column(n: usize, g_dt: f64) -> (Bodies, Velocities, Vec<Contact>) {
+    fn column(n: usize, g_dt: f64) -> (Column, Velocities, Vec<Contact>) {
         let (im, ii) = sphere(1.0, 0.5);
-        let b = Bodies {
-            inv_mass: vec![im; n],
-            inv_inertia: vec![ii; n],
-            ..Default::default()
-        };
+        let b = Column(vec![im; n], vec![ii; n]);
         let vel = Velocities {
             v: vec![V3::new(0.0, 0.0, -g_dt); n],
             w: vec![V3::zeros(); n],
@@ -417,12 +413,26 @@ mod tests {
         (b, vel, c)
     }
 
+    /// The inverse masses and inertias of a column.
+    struct Column(Vec<f64>, Vec<f64>);
+
+    impl Column {
+        fn bodies(&self) -> Bodies<'_> {
+            Bodies {
+                inv_mass: &self.0,
+                inv_inertia: &self.1,
+                ..Default::default()
+            }
+        }
+    }
+
     #[test]
     fn a_stack_of_equal_spheres_on_the_floor_carries_its_weight() {
         // 5 spheres in a column: the impulse of the contact below sphere k carries the
         // (5 − k) spheres above it, exactly
         let (n, g_dt) = (5, 0.01);
-        let (b, mut vel, c) = column(n, g_dt);
+        let (col, mut vel, c) = column(n, g_dt);
+        let b = col.bodies();
         let mut r = vec![[0.0; 3]; n];
         let rep = solve(&b, &mut vel, &c, &mut r, &settings());
         assert!(rep.converged, "{rep:?}");
@@ -446,7 +456,8 @@ mod tests {
     #[test]
     fn the_iteration_cap_is_reported_as_not_converged() {
         let n = 40;
-        let (b, mut vel, c) = column(n, 1.0);
+        let (col, mut vel, c) = column(n, 1.0);
+        let b = col.bodies();
         let mut r = vec![[0.0; 3]; n];
         let s = Settings {
             tolerance: 1e-12,
@@ -466,8 +477,8 @@ mod tests {
         let (ih, iih) = sphere(1000.0, 0.5);
         let (il, iil) = sphere(1.0, 0.5);
         let b = Bodies {
-            inv_mass: vec![ih, il, il, il, il],
-            inv_inertia: vec![iih, iil, iil, iil, iil],
+            inv_mass: &[ih, il, il, il, il],
+            inv_inertia: &[iih, iil, iil, iil, iil],
             ..Default::default()
         };
         let g_dt = 0.01;

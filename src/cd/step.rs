@@ -100,17 +100,11 @@ pub struct Cd {
     grid: CellGrid,
     pairs: PairList<()>,
     wall_list: WallList<()>,
-    bodies: Bodies,
 }
 
 impl Cd {
     /// A system of `p` in `sbox`.
     pub fn new(p: Particles, sbox: SimBox, params: Params) -> Self {
-        let bodies = Bodies {
-            inv_mass: p.inv_mass.clone(),
-            inv_inertia: p.inv_inertia.clone(),
-            wall_inv_mass: [0.0; 6],
-        };
         Cd {
             p,
             sbox,
@@ -124,7 +118,6 @@ impl Cd {
             grid: CellGrid::default(),
             pairs: PairList::default(),
             wall_list: WallList::default(),
-            bodies,
         }
     }
 
@@ -132,13 +125,25 @@ impl Cd {
     pub fn set_walls(&mut self, pressure: Option<f64>, mass: f64) {
         self.walls.pressure = pressure;
         self.walls.mass = mass;
+        let inv = self.wall_inv_mass();
         for w in 0..6 {
-            let moving = pressure.is_some() && !self.sbox.periodic[w / 2];
-            self.bodies.wall_inv_mass[w] = if moving { 1.0 / mass } else { 0.0 };
-            if !moving {
+            if inv[w] == 0.0 {
                 self.walls.vel[w] = 0.0;
             }
         }
+    }
+
+    /// Inverse mass of each wall: 1/M for a wall under the pressure, 0 for a fixed one (no
+    /// pressure, or a periodic axis).
+    fn wall_inv_mass(&self) -> [f64; 6] {
+        std::array::from_fn(|w| {
+            let moving = self.walls.pressure.is_some() && !self.sbox.periodic[w / 2];
+            if moving {
+                1.0 / self.walls.mass
+            } else {
+                0.0
+            }
+        })
     }
 
     /// Mean normal stress of the particles on wall w over the last step, Pa.
@@ -270,14 +275,19 @@ impl Cd {
             wall: self.walls.vel,
         };
         // the pressure on the moving walls
+        let bodies = Bodies {
+            inv_mass: &self.p.inv_mass,
+            inv_inertia: &self.p.inv_inertia,
+            wall_inv_mass: self.wall_inv_mass(),
+        };
         if let Some(p) = self.walls.pressure {
             for w in 0..6 {
                 let area = crate::walls::Walls::area(&self.sbox, w);
-                vel.wall[w] -= dt * p * area * self.bodies.wall_inv_mass[w];
+                vel.wall[w] -= dt * p * area * bodies.wall_inv_mass[w];
             }
         }
         let solve = nlgs::solve(
-            &self.bodies,
+            &bodies,
             &mut vel,
             &self.contacts,
             &mut self.r,
