@@ -318,6 +318,14 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         wet_now(md, scene, comm, log, mean_d)?;
         good.clone_from(md);
     }
+    // the state at the end of stage si, unless the output says not to save stages
+    let save_stage = |md: &mut Md<N, T, C>, si: usize, name: &str, converged: bool| {
+        if !scene.output.save_stages {
+            return Ok(());
+        }
+        let path = out_dir.join(format!("stage-{}.h5", si + 1));
+        save(md, scene, comm, &path, name, converged, write, mean_d)
+    };
     let header = if wet {
         format!("{HEADER}{WET_HEADER}")
     } else {
@@ -359,18 +367,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 ));
                 wet_now(md, scene, comm, log, mean_d)?;
                 good.clone_from(md);
-                if scene.output.save_stages {
-                    save(
-                        md,
-                        scene,
-                        comm,
-                        &out_dir.join(format!("stage-{}.h5", si + 1)),
-                        &stage.name,
-                        all_converged,
-                        write,
-                        mean_d,
-                    )?;
-                }
+                save_stage(md, si, &stage.name, all_converged)?;
                 reports.push(StageReport {
                     name: stage.name.clone(),
                     steps: 0,
@@ -565,18 +562,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             stats.virial_pressure,
             stats.coordination
         ));
-        if scene.output.save_stages {
-            save(
-                md,
-                scene,
-                comm,
-                &out_dir.join(format!("stage-{}.h5", si + 1)),
-                &stage.name,
-                all_converged,
-                write,
-                mean_d,
-            )?;
-        }
+        save_stage(md, si, &stage.name, all_converged)?;
         if wet {
             let (zc, zt) = stats.bond_coordination();
             log.line(&format!(
