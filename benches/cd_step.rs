@@ -67,11 +67,7 @@ fn main() {
     for tol in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {
         let mut vel = free.clone();
         let mut r = vec![[0.0; 3]; contacts.len()];
-        let s = Settings {
-            tolerance: tol,
-            max_sweeps: 10_000,
-            check_every: 10,
-        };
+        let s = Settings::residual(tol, 10_000, 10);
         let t = Instant::now();
         let rep = nlgs::solve(&bodies, &mut vel, &contacts, &mut r, &s);
         let secs = t.elapsed().as_secs_f64();

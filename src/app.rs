@@ -12,6 +12,8 @@ use crate::particles::{generate, Particles, V3};
 use crate::walls::Walls;
 use mpi::traits::Communicator;
 
+pub mod cd;
+
 /// What to do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Command {
@@ -98,12 +100,20 @@ pub fn run(opts: Options) -> i32 {
         let scene = config::load(&opts.input).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
         let (particles, sbox) =
             build_packing(&scene).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
-        let resolved = resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
+        let resolved = match scene.method {
+            config::Method::Md => {
+                Some(resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?)
+            }
+            config::Method::Cd => None,
+        };
         Ok((pool, scene, particles, sbox, resolved))
     });
     let (pool, scene, particles, sbox, resolved) = match agree(&comm, loaded) {
         Ok(x) => x,
         Err(e) => return report(e),
+    };
+    let Some(resolved) = resolved else {
+        return pool.install(|| cd::run(&scene, &opts, &comm, particles, sbox));
     };
     let job = Job {
         scene: &scene,
@@ -151,7 +161,7 @@ pub fn analyze(req: crate::analysis::report::Request) -> i32 {
     comm.all_gather(&[code as u64])[0][0] as i32
 }
 
-fn report(e: (i32, Option<String>)) -> i32 {
+pub(crate) fn report(e: (i32, Option<String>)) -> i32 {
     if let Some(m) = e.1 {
         eprintln!("granmpi: error: {m}");
     }
@@ -217,7 +227,7 @@ pub fn launcher_mismatch(size: usize) -> Option<(bool, String)> {
 
 /// A panic on one rank must not leave the others waiting in a collective: print it, then
 /// abort the whole job.
-fn abort_all_on_panic(rank: usize) {
+pub(crate) fn abort_all_on_panic(rank: usize) {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
         eprintln!("granmpi: internal error on rank {rank}; aborting every rank");
@@ -379,8 +389,47 @@ struct Job<'a> {
 }
 
 /// stdout plus a log file.
-struct Tee {
+pub(crate) struct Tee {
     file: Option<std::fs::File>,
+}
+
+/// Creates the output directory (`--out`, or `results/<input stem>/`) and, on rank 0, its
+/// log file: only once every check has passed. Collective.
+pub(crate) fn open_output(
+    scene: &Scene,
+    opts: &Options,
+    comm: &dyn Comm,
+) -> Result<(PathBuf, Tee), (i32, Option<String>)> {
+    let root = comm.rank() == 0;
+    let out_dir = opts.out.clone().unwrap_or_else(|| {
+        PathBuf::from("results").join(
+            scene
+                .path
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| "run".into()),
+        )
+    });
+    let made = if root {
+        std::fs::create_dir_all(&out_dir).map_err(|e| {
+            (
+                exit::IO,
+                format!(
+                    "{}: cannot create the output directory: {e}",
+                    out_dir.display()
+                ),
+            )
+        })
+    } else {
+        Ok(())
+    };
+    agree(comm, made)?;
+    let file = if root {
+        std::fs::File::create(out_dir.join("log.txt")).ok()
+    } else {
+        None
+    };
+    Ok((out_dir, Tee { file }))
 }
 
 impl Write for Tee {
@@ -443,38 +492,10 @@ impl combos::WithLaws for Job<'_> {
             }
             return exit::OK;
         }
-        // Output directory: only now, after every check passed.
-        let out_dir = opts.out.clone().unwrap_or_else(|| {
-            PathBuf::from("results").join(
-                scene
-                    .path
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().to_string())
-                    .unwrap_or_else(|| "run".into()),
-            )
-        });
-        let made = if root {
-            std::fs::create_dir_all(&out_dir).map_err(|e| {
-                (
-                    exit::IO,
-                    format!(
-                        "{}: cannot create the output directory: {e}",
-                        out_dir.display()
-                    ),
-                )
-            })
-        } else {
-            Ok(())
+        let (out_dir, mut tee) = match open_output(scene, opts, comm) {
+            Ok(x) => x,
+            Err(e) => return report(e),
         };
-        if let Err(e) = agree(comm, made) {
-            return report(e);
-        }
-        let log_file = if root {
-            std::fs::File::create(out_dir.join("log.txt")).ok()
-        } else {
-            None
-        };
-        let mut tee = Tee { file: log_file };
         let mut log = crate::protocol::Log {
             out: if root { Some(&mut tee) } else { None },
         };
@@ -884,8 +905,25 @@ pub struct SerialRun {
 pub fn run_serial(path: &Path, out_dir: &Path) -> Result<SerialRun, String> {
     let scene = config::load(path).map_err(|e| e.to_string())?;
     let (particles, sbox) = build_packing(&scene).map_err(|e| e.to_string())?;
-    let resolved = resolve(&scene, &particles).map_err(|e| e.to_string())?;
     std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    if scene.method == config::Method::Cd {
+        let comm = crate::domain::Serial;
+        let (mut cd, wall_mass) = cd::prepare(&scene, particles, sbox);
+        let write = |path: &Path, st: &h5::State| {
+            h5::write_state(path, st, h5::Driver::Serial).map_err(|e| e.to_string())
+        };
+        let mut log = crate::protocol::Log { out: None };
+        let reports =
+            crate::protocol::cd::run(&mut cd, &scene, &comm, out_dir, &write, &mut log, wall_mass)
+                .map_err(|e| e.to_string())?;
+        let final_state = h5::read_state(&out_dir.join("final.h5")).map_err(|e| e.to_string())?;
+        return Ok(SerialRun {
+            reports,
+            final_state,
+            stats: cd.stats(&comm),
+        });
+    }
+    let resolved = resolve(&scene, &particles).map_err(|e| e.to_string())?;
     combos::dispatch(
         &scene,
         SerialJob {

@@ -314,22 +314,97 @@ fn method_unknown() {
         Expect {
             line: Some(3),
             key: Some("method"),
-            says: &["unknown method \"fem\"", "allowed: \"md\""],
+            says: &["unknown method \"fem\"", "allowed: \"md\", \"cd\""],
         },
     );
 }
 
 #[test]
-fn method_cd_not_available() {
+fn cd_refuses_a_stiffness() {
     refused(
-        "method_cd.in",
+        "cd_with_stiffness.in",
         Expect {
-            line: Some(3),
-            key: Some("method"),
+            line: Some(13),
+            key: Some("material.kn"),
             says: &[
-                "\"cd\" (contact dynamics) is not available",
-                "allowed: \"md\"",
+                "is not used by method = \"cd\"",
+                "allowed in [material]: `mu`",
             ],
+        },
+    );
+}
+
+#[test]
+fn cd_needs_its_table() {
+    refused(
+        "cd_without_table.in",
+        Expect {
+            line: None,
+            key: Some("cd"),
+            says: &["is required with method = \"cd\"", "`dt`"],
+        },
+    );
+}
+
+#[test]
+fn cd_refuses_the_md_table() {
+    refused(
+        "cd_md_table.in",
+        Expect {
+            line: Some(15),
+            key: Some("md"),
+            says: &["belongs to method = \"md\"", "[cd] table instead"],
+        },
+    );
+}
+
+#[test]
+fn cd_theta_out_of_range() {
+    refused(
+        "cd_theta_low.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd.theta"),
+            says: &["must be in [0.5, 1], got 0.3"],
+        },
+    );
+}
+
+#[test]
+fn cd_unknown_criterion() {
+    refused(
+        "cd_criterion_unknown.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd.criterion"),
+            says: &[
+                "unknown criterion \"energy\"",
+                "\"residual\", \"change\", \"both\"",
+            ],
+        },
+    );
+}
+
+#[test]
+fn cd_refuses_cohesion() {
+    refused(
+        "cd_wet.in",
+        Expect {
+            line: Some(16),
+            key: Some("effects.cohesion"),
+            says: &["method = \"md\" only"],
+        },
+    );
+}
+
+#[test]
+fn md_refuses_the_cd_table() {
+    refused(
+        "md_with_cd_table.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd"),
+            says: &["belongs to method = \"cd\""],
         },
     );
 }

@@ -103,15 +103,62 @@ pub fn tangents(n: &V3) -> (V3, V3) {
     (t1, t2)
 }
 
+/// What must fall below the tolerance for a step to have converged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Criterion {
+    /// The natural-map residual of the complementarity conditions (relative).
+    #[default]
+    Residual,
+    /// The relative change of the impulses over a sweep, `Σ|Δr| / Σ|r|`.
+    Change,
+    /// Both.
+    Both,
+}
+
 /// Convergence settings of a step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Settings {
-    /// Largest natural-map residual accepted.
+    /// Largest value of the criterion accepted.
     pub tolerance: f64,
     /// Sweep cap.
     pub max_sweeps: usize,
-    /// Sweeps between residual evaluations.
+    /// Sweeps between evaluations of the criterion.
     pub check_every: usize,
+    /// The criterion.
+    pub criterion: Criterion,
+    /// Sweeps between two exchanges of the shared bodies' velocities (distributed solve).
+    pub exchange_every: usize,
+}
+
+impl Settings {
+    /// Residual criterion, exchanging every sweep.
+    pub fn residual(tolerance: f64, max_sweeps: usize, check_every: usize) -> Self {
+        Settings {
+            tolerance,
+            max_sweeps,
+            check_every,
+            criterion: Criterion::Residual,
+            exchange_every: 1,
+        }
+    }
+}
+
+/// How a solve on one rank is coupled to the solves of the other ranks: the bodies it
+/// shares with them and the global sums of the convergence test. [`Alone`] on one rank.
+pub trait Coupling {
+    /// Makes every copy of a shared body (and the walls) carry the contributions of all
+    /// ranks' contacts since the last exchange (collective).
+    fn exchange(&mut self, vel: &mut Velocities);
+    /// Sums `x` over the ranks, the same bits on every rank (collective).
+    fn sum(&mut self, x: &mut [f64]);
+}
+
+/// One rank, nothing shared.
+pub struct Alone;
+
+impl Coupling for Alone {
+    fn exchange(&mut self, _: &mut Velocities) {}
+    fn sum(&mut self, _: &mut [f64]) {}
 }
 
 /// What a solve did.
@@ -238,18 +285,17 @@ pub fn sweep(
     (dsum, rsum)
 }
 
-/// Natural-map residual `‖r − P_K(r − û)‖₂` over all contacts (absolute).
-pub fn residual(contacts: &[Contact], vel: &Velocities, r: &[[f64; 3]]) -> f64 {
+/// `‖r − P_K(r − û)‖₂²` over the contacts (absolute, squared).
+pub fn residual2(contacts: &[Contact], vel: &Velocities, r: &[[f64; 3]]) -> f64 {
     contacts
         .iter()
         .zip(r)
         .map(|(c, r)| local::residual2(*r, local_velocity(c, vel), c.mu))
         .sum::<f64>()
-        .sqrt()
 }
 
-/// `‖q‖₂` of the local velocities `vel` gives (call it on the free velocities).
-pub fn velocity_norm(contacts: &[Contact], vel: &Velocities) -> f64 {
+/// `‖q‖₂²` of the local velocities `vel` gives (call it on the free velocities).
+pub fn velocity_norm2(contacts: &[Contact], vel: &Velocities) -> f64 {
     contacts
         .iter()
         .map(|c| {
@@ -257,11 +303,10 @@ pub fn velocity_norm(contacts: &[Contact], vel: &Velocities) -> f64 {
             u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
         })
         .sum::<f64>()
-        .sqrt()
 }
 
-/// Solves the step: `vel` holds the free velocities on entry and the end-of-step velocities
-/// on return; `r` the warm start on entry and the impulses on return.
+/// Solves the step on one rank: `vel` holds the free velocities on entry and the
+/// end-of-step velocities on return; `r` the warm start on entry and the impulses on return.
 pub fn solve(
     bodies: &Bodies<'_>,
     vel: &mut Velocities,
@@ -269,33 +314,76 @@ pub fn solve(
     r: &mut [[f64; 3]],
     s: &Settings,
 ) -> Report {
+    solve_coupled(bodies, vel, contacts, r, s, &mut Alone)
+}
+
+/// Solves the step with the contacts of this rank, coupled to the other ranks' solves by
+/// `coupling` (Shojaaee et al., J. Comput. Phys. 231 (2012) 612): each rank sweeps its own
+/// contacts in Gauss–Seidel order; every `exchange_every` sweeps, and before every
+/// evaluation of the criterion, the velocity changes of the shared bodies are summed over
+/// the ranks (between exchanges a rank sees the others' contributions as they were at the
+/// last one: Gauss–Seidel within a rank, Jacobi between ranks). The criterion is global
+/// (sums over all ranks), so every rank stops after the same sweep. On return the
+/// velocities of every copy of a body agree.
+pub fn solve_coupled(
+    bodies: &Bodies<'_>,
+    vel: &mut Velocities,
+    contacts: &[Contact],
+    r: &mut [[f64; 3]],
+    s: &Settings,
+    coupling: &mut dyn Coupling,
+) -> Report {
     let w = Delassus::new(bodies, contacts);
-    let qn = velocity_norm(contacts, vel).max(f64::MIN_POSITIVE);
+    let mut g = [velocity_norm2(contacts, vel), contacts.len() as f64];
+    coupling.sum(&mut g);
+    let (qn, total) = (g[0].sqrt().max(f64::MIN_POSITIVE), g[1]);
     apply_all(bodies, vel, contacts, r);
+    coupling.exchange(vel);
     let mut rep = Report {
         sweeps: 0,
         converged: false,
         residual: f64::INFINITY,
         change: f64::INFINITY,
     };
-    if contacts.is_empty() {
+    if total == 0.0 {
         rep.converged = true;
         rep.residual = 0.0;
         rep.change = 0.0;
         return rep;
     }
     let every = s.check_every.max(1);
+    let exchange = s.exchange_every.max(1);
+    let mut fresh = true;
     while rep.sweeps < s.max_sweeps {
         let (d, t) = sweep(bodies, vel, contacts, &w, r);
         rep.sweeps += 1;
-        rep.change = if t > 0.0 { d / t } else { 0.0 };
+        fresh = false;
+        if rep.sweeps % exchange == 0 {
+            coupling.exchange(vel);
+            fresh = true;
+        }
         if rep.sweeps % every == 0 || rep.sweeps == s.max_sweeps {
-            rep.residual = residual(contacts, vel, r) / qn;
-            if rep.residual <= s.tolerance {
+            if !fresh {
+                coupling.exchange(vel);
+                fresh = true;
+            }
+            let mut g = [residual2(contacts, vel, r), d, t];
+            coupling.sum(&mut g);
+            rep.residual = g[0].sqrt() / qn;
+            rep.change = if g[2] > 0.0 { g[1] / g[2] } else { 0.0 };
+            let ok = match s.criterion {
+                Criterion::Residual => rep.residual <= s.tolerance,
+                Criterion::Change => rep.change <= s.tolerance,
+                Criterion::Both => rep.residual <= s.tolerance && rep.change <= s.tolerance,
+            };
+            if ok {
                 rep.converged = true;
                 break;
             }
         }
+    }
+    if !fresh {
+        coupling.exchange(vel);
     }
     rep
 }
@@ -309,11 +397,7 @@ mod tests {
     }
 
     fn settings() -> Settings {
-        Settings {
-            tolerance: 1e-12,
-            max_sweeps: 10_000,
-            check_every: 1,
-        }
+        Settings::residual(1e-12, 10_000, 1)
     }
 
     /// One sphere (mass m, radius 1/2) with free velocity v on a fixed floor below it,
@@ -459,11 +543,7 @@ mod tests {
         let (col, mut vel, c) = column(n, 1.0);
         let b = col.bodies();
         let mut r = vec![[0.0; 3]; n];
-        let s = Settings {
-            tolerance: 1e-12,
-            max_sweeps: 3,
-            check_every: 10,
-        };
+        let s = Settings::residual(1e-12, 3, 10);
         let rep = solve(&b, &mut vel, &c, &mut r, &s);
         assert!(
             !rep.converged && rep.sweeps == 3 && rep.residual > 1e-12,
@@ -506,11 +586,7 @@ mod tests {
             ));
         }
         let mut r = vec![[0.0; 3]; c.len()];
-        let s = Settings {
-            tolerance: 1e-8,
-            max_sweeps: 100_000,
-            check_every: 10,
-        };
+        let s = Settings::residual(1e-8, 100_000, 10);
         let rep = solve(&b, &mut vel, &c, &mut r, &s);
         assert!(rep.converged, "{rep:?}");
         assert!(r.iter().flatten().all(|v| v.is_finite()));

@@ -3,15 +3,19 @@
 //! CD file as it reads an MD one.
 
 use super::nlgs;
-use super::step::Cd;
+use super::step::{global_sums, Cd};
 use crate::analysis::stress::{add_contact, pressure, scale_by_volume, Side};
+use crate::domain::Comm;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State};
 
 impl Cd {
-    /// The state: particles with their stresses, and a contact row for every contact that
-    /// carries an impulse or overlaps. `input` is the input text, `stage` the stage name.
-    pub fn state(&self, input: &str, stage: &str, converged: bool) -> State {
+    /// This rank's part of the state: its owned particles with their stresses, and a row for
+    /// every contact of its own that carries an impulse or overlaps (a contact's share of
+    /// the stress of a ghost goes to the ghost's owner). `input` is the input text, `stage`
+    /// the stage name. Collective.
+    pub fn state(&self, input: &str, stage: &str, converged: bool, comm: &dyn Comm) -> State {
         let p = &self.p;
+        let n_own = self.n_own();
         let dt = self.params.dt;
         let mut c = ContactRows::default();
         let mut side_of: Vec<Vec<(usize, Side)>> = vec![Vec::new(); p.len()];
@@ -46,18 +50,28 @@ impl Cd {
                 side_of[ct.b as usize].push((row, Side::J));
             }
         }
-        let vs: f64 = p
-            .radius
+        let mut vs = [p.radius[..n_own]
             .iter()
             .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
-            .sum();
-        let nu = vs / self.sbox.volume();
-        let stress: Vec<[f64; 9]> = (0..p.len())
+            .sum::<f64>()];
+        global_sums(&mut vs, comm);
+        let nu = vs[0] / self.sbox.volume();
+        // Σ over contacts of the branch-force products, ghosts' shares sent to their owners
+        let mut sum = vec![0.0; 9 * p.len()];
+        for i in 0..p.len() {
+            let mut s = [0.0; 9];
+            for &(row, side) in &side_of[i] {
+                add_contact(&mut s, p.radius[i], &c, row, side);
+            }
+            sum[9 * i..9 * i + 9].copy_from_slice(&s);
+        }
+        if comm.size() > 1 {
+            self.halo.add_to_owners(&mut sum, 9, comm);
+        }
+        let stress: Vec<[f64; 9]> = (0..n_own)
             .map(|i| {
                 let mut s = [0.0; 9];
-                for &(row, side) in &side_of[i] {
-                    add_contact(&mut s, p.radius[i], &c, row, side);
-                }
+                s.copy_from_slice(&sum[9 * i..9 * i + 9]);
                 scale_by_volume(&mut s, p.radius[i], nu);
                 s
             })
@@ -78,18 +92,21 @@ impl Cd {
                 wet: None,
             },
             particles: ParticleRows {
-                id: p.id.clone(),
-                radius: p.radius.clone(),
-                density: p.density.clone(),
-                position: p.x.iter().map(|x| self.sbox.wrap(x).into()).collect(),
-                velocity: p.v.iter().map(|v| (*v).into()).collect(),
-                angular_velocity: p.w.iter().map(|w| (*w).into()).collect(),
+                id: p.id[..n_own].to_vec(),
+                radius: p.radius[..n_own].to_vec(),
+                density: p.density[..n_own].to_vec(),
+                position: p.x[..n_own]
+                    .iter()
+                    .map(|x| self.sbox.wrap(x).into())
+                    .collect(),
+                velocity: p.v[..n_own].iter().map(|v| (*v).into()).collect(),
+                angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
                 pressure: stress.iter().map(pressure).collect(),
                 stress,
                 liquid: Vec::new(),
             },
             contacts: c,
-            particle_rank: vec![0; p.len()],
+            particle_rank: Vec::new(),
         }
     }
 }

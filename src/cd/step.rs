@@ -26,8 +26,13 @@
 //!
 //! Mean contact forces over the step are `r / dt`.
 
-use super::nlgs::{self, Bodies, Contact, Report, Settings, Velocities, WALL0};
-use crate::domain::SimBox;
+use std::time::{Duration, Instant};
+
+use super::nlgs::{self, Bodies, Contact, Coupling, Report, Settings, Velocities, WALL0};
+use crate::domain::decomp::{self, Decomp};
+use crate::domain::halo::{self, Halo};
+use crate::domain::{Comm, SimBox};
+use crate::exact::ExactSum;
 use crate::neighbor::{self, CellGrid, PairList, WallList};
 use crate::particles::{Particles, V3};
 
@@ -50,11 +55,15 @@ pub struct Params {
     pub solver: Settings,
 }
 
-/// The walls of a CD box: which move under a pressure, with what mass, and their state.
+/// The walls of a CD box: which move under a pressure or at an imposed speed, with what
+/// mass, and their state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CdWalls {
-    /// The pressure the moving walls apply, Pa (None: every wall fixed).
+    /// The pressure the moving walls apply, Pa (None: every wall not imposed is fixed).
     pub pressure: Option<f64>,
+    /// An imposed velocity along the outward normal (strain control), per wall: such a
+    /// wall moves at that speed whatever the forces on it.
+    pub imposed: [Option<f64>; 6],
     /// Mass of a moving wall, kg.
     pub mass: f64,
     /// Velocity of each wall along its outward normal, m/s.
@@ -63,29 +72,70 @@ pub struct CdWalls {
     pub force: [f64; 6],
 }
 
-/// What one step did.
+/// What one step did (global figures: every rank gets the same).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepReport {
     /// The solver's report.
     pub solve: Report,
     /// Contacts (pairs and walls).
-    pub contacts: usize,
+    pub contacts: u64,
     /// Contacts carrying an impulse.
-    pub active: usize,
+    pub active: u64,
+    /// Pair contacts carrying an impulse.
+    pub active_pairs: u64,
     /// Largest overlap at the end of the step, m.
     pub max_overlap: f64,
+    /// Mean |net force| on a particle over the step, `m |v⁺ − v⁻| / dt` less gravity's
+    /// share (zero for a particle at rest), over the mean |contact force|.
+    pub unbalanced: f64,
 }
 
-/// A CD system: particles in a box, the contacts of the last step and their impulses.
+impl Default for StepReport {
+    fn default() -> Self {
+        StepReport {
+            solve: Report {
+                sweeps: 0,
+                converged: true,
+                residual: 0.0,
+                change: 0.0,
+            },
+            contacts: 0,
+            active: 0,
+            active_pairs: 0,
+            max_overlap: 0.0,
+            unbalanced: 0.0,
+        }
+    }
+}
+
+/// Where the time of the CD steps went, s.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CdTimers {
+    /// Migration, halo and contact detection.
+    pub detect: Duration,
+    /// Gauss–Seidel sweeps and criteria.
+    pub solve: Duration,
+    /// Of which: the exchanges between ranks.
+    pub exchange: Duration,
+    /// Sweeps done, summed over the steps.
+    pub sweeps: u64,
+    /// Contact-iterations done on this rank (contacts × sweeps, summed over the steps).
+    pub contact_iterations: u64,
+}
+
+/// A CD system: particles in a box, the contacts of the last step and their impulses,
+/// distributed over the ranks like MD's particles (each rank owns the particles of its
+/// domain and holds ghosts of its neighbours'; a contact belongs to the rank that owns its
+/// lower-id particle).
 #[derive(Debug, Clone)]
 pub struct Cd {
-    /// The particles.
+    /// The particles: owned `0..n_own()`, then ghosts.
     pub p: Particles,
     /// The box.
     pub sbox: SimBox,
     /// Parameters.
     pub params: Params,
-    /// Contacts of the last step.
+    /// Contacts of the last step (this rank's).
     pub contacts: Vec<Contact>,
     /// Their keys (ids; a wall's is `neighbor`'s wall id), sorted.
     pub keys: Vec<(u64, u64)>,
@@ -97,14 +147,130 @@ pub struct Cd {
     pub step: u64,
     /// Time, s.
     pub time: f64,
+    /// The domains of the ranks.
+    pub decomp: Decomp,
+    /// Ghost lists (and the number of owned particles).
+    pub halo: Halo,
+    /// Re-balance when the busiest rank's work exceeds this over the mean.
+    pub balance_threshold: f64,
+    /// Work imbalance at the last detection.
+    pub imbalance: f64,
+    /// Load balances done.
+    pub balances: u64,
+    /// The last step's report.
+    pub last: StepReport,
+    /// Timers.
+    pub timers: CdTimers,
+    distributed: bool,
+    rmax: f64,
     grid: CellGrid,
     pairs: PairList<()>,
     wall_list: WallList<()>,
 }
 
+/// The velocity changes of shared bodies summed over the ranks through the halo (ghost →
+/// owner, then owner → ghosts), and the walls' over all ranks.
+struct HaloCoupling<'a> {
+    halo: &'a Halo,
+    comm: &'a dyn Comm,
+    base_v: Vec<V3>,
+    base_w: Vec<V3>,
+    base_wall: [f64; 6],
+    buf: Vec<f64>,
+    time: Duration,
+}
+
+impl<'a> HaloCoupling<'a> {
+    fn new(halo: &'a Halo, comm: &'a dyn Comm, vel: &Velocities) -> Self {
+        HaloCoupling {
+            halo,
+            comm,
+            base_v: vel.v.clone(),
+            base_w: vel.w.clone(),
+            base_wall: vel.wall,
+            buf: vec![0.0; 6 * vel.v.len()],
+            time: Duration::ZERO,
+        }
+    }
+}
+
+impl Coupling for HaloCoupling<'_> {
+    fn exchange(&mut self, vel: &mut Velocities) {
+        if self.comm.size() == 1 {
+            return;
+        }
+        let t = Instant::now();
+        let n_own = self.halo.n_own;
+        let n = vel.v.len();
+        let b = &mut self.buf;
+        b[..6 * n_own].fill(0.0);
+        for g in n_own..n {
+            let dv = vel.v[g] - self.base_v[g];
+            let dw = vel.w[g] - self.base_w[g];
+            b[6 * g..6 * g + 3].copy_from_slice(dv.as_slice());
+            b[6 * g + 3..6 * g + 6].copy_from_slice(dw.as_slice());
+        }
+        self.halo.add_to_owners(b, 6, self.comm);
+        for i in 0..n_own {
+            vel.v[i] += V3::new(b[6 * i], b[6 * i + 1], b[6 * i + 2]);
+            vel.w[i] += V3::new(b[6 * i + 3], b[6 * i + 4], b[6 * i + 5]);
+            b[6 * i..6 * i + 3].copy_from_slice(vel.v[i].as_slice());
+            b[6 * i + 3..6 * i + 6].copy_from_slice(vel.w[i].as_slice());
+        }
+        self.halo.to_ghosts(b, 6, self.comm);
+        for g in n_own..n {
+            vel.v[g] = V3::new(b[6 * g], b[6 * g + 1], b[6 * g + 2]);
+            vel.w[g] = V3::new(b[6 * g + 3], b[6 * g + 4], b[6 * g + 5]);
+        }
+        self.base_v.copy_from_slice(&vel.v);
+        self.base_w.copy_from_slice(&vel.w);
+        let mut d: Vec<ExactSum> = (0..6)
+            .map(|w| {
+                let mut e = ExactSum::new();
+                e.add(vel.wall[w] - self.base_wall[w]);
+                e
+            })
+            .collect();
+        self.comm.sum_exact(&mut d);
+        for w in 0..6 {
+            vel.wall[w] = self.base_wall[w] + d[w].value();
+        }
+        self.base_wall = vel.wall;
+        self.time += t.elapsed();
+    }
+
+    fn sum(&mut self, x: &mut [f64]) {
+        if self.comm.size() == 1 {
+            return;
+        }
+        let t = Instant::now();
+        global_sums(x, self.comm);
+        self.time += t.elapsed();
+    }
+}
+
+/// Sums over the ranks, exactly (the same bits on every rank and every run).
+pub fn global_sums(x: &mut [f64], comm: &dyn Comm) {
+    let mut e: Vec<ExactSum> = x
+        .iter()
+        .map(|&v| {
+            let mut s = ExactSum::new();
+            s.add(v);
+            s
+        })
+        .collect();
+    comm.sum_exact(&mut e);
+    for (v, s) in x.iter_mut().zip(&e) {
+        *v = s.value();
+    }
+}
+
 impl Cd {
-    /// A system of `p` in `sbox`.
+    /// A system of `p` in `sbox`. Every rank may hold the whole packing: the first step
+    /// keeps every `size`-th particle and the first balance sends them to their domains.
     pub fn new(p: Particles, sbox: SimBox, params: Params) -> Self {
+        let mut halo = Halo::default();
+        halo.n_own = p.len();
         Cd {
             p,
             sbox,
@@ -115,10 +281,24 @@ impl Cd {
             walls: CdWalls::default(),
             step: 0,
             time: 0.0,
+            decomp: Decomp::single(sbox.periodic),
+            halo,
+            balance_threshold: 1.1,
+            imbalance: 1.0,
+            balances: 0,
+            last: StepReport::default(),
+            timers: CdTimers::default(),
+            distributed: false,
+            rmax: 0.0,
             grid: CellGrid::default(),
             pairs: PairList::default(),
             wall_list: WallList::default(),
         }
+    }
+
+    /// Number of particles this rank owns (they come first; ghosts follow).
+    pub fn n_own(&self) -> usize {
+        self.halo.n_own
     }
 
     /// Puts the walls under `pressure` (None: fixed), each with mass `mass`.
@@ -128,16 +308,18 @@ impl Cd {
         let inv = self.wall_inv_mass();
         for w in 0..6 {
             if inv[w] == 0.0 {
-                self.walls.vel[w] = 0.0;
+                self.walls.vel[w] = self.walls.imposed[w].unwrap_or(0.0);
             }
         }
     }
 
     /// Inverse mass of each wall: 1/M for a wall under the pressure, 0 for a fixed one (no
-    /// pressure, or a periodic axis).
+    /// pressure, or a periodic axis) or one at an imposed speed.
     fn wall_inv_mass(&self) -> [f64; 6] {
         std::array::from_fn(|w| {
-            let moving = self.walls.pressure.is_some() && !self.sbox.periodic[w / 2];
+            let moving = self.walls.pressure.is_some()
+                && !self.sbox.periodic[w / 2]
+                && self.walls.imposed[w].is_none();
             if moving {
                 1.0 / self.walls.mass
             } else {
@@ -151,46 +333,145 @@ impl Cd {
         self.walls.force[w] / crate::walls::Walls::area(&self.sbox, w)
     }
 
-    /// Contacts on the current positions, with the gap term for velocities `v` (the
-    /// velocities at the start of the step), sorted by key.
-    fn detect(&mut self) -> Result<(), String> {
+    /// The stress of every wall, Pa.
+    pub fn wall_stresses(&self) -> [f64; 6] {
+        std::array::from_fn(|w| self.wall_stress(w))
+    }
+
+    /// Largest relative difference between a wall stress and `p` over the walls that are
+    /// not periodic.
+    pub fn stress_error(&self, p: f64) -> f64 {
+        (0..6)
+            .filter(|w| !self.sbox.periodic[w / 2])
+            .map(|w| (self.wall_stress(w) - p).abs() / p.abs().max(f64::MIN_POSITIVE))
+            .fold(0.0, f64::max)
+    }
+
+    /// Mean stress on the walls that are not periodic, Pa (0 without walls).
+    pub fn wall_pressure(&self) -> f64 {
+        let ws: Vec<f64> = (0..6)
+            .filter(|w| !self.sbox.periodic[w / 2])
+            .map(|w| self.wall_stress(w))
+            .collect();
+        if ws.is_empty() {
+            0.0
+        } else {
+            ws.iter().sum::<f64>() / ws.len() as f64
+        }
+    }
+
+    /// Rate of deformation of the box: the largest `|ε̇|` over the axes, 1/s (a rigid
+    /// drift of the box does not count).
+    pub fn strain_rate(&self) -> f64 {
+        let l = self.sbox.len();
+        let v = self.walls.vel;
+        (0..3)
+            .map(|k| (v[2 * k] + v[2 * k + 1]).abs() / l[k])
+            .fold(0.0, f64::max)
+    }
+
+    /// Distributes the particles at the first call, then (every step): migration with the
+    /// impulses of the contacts (their warm start), load balance when needed, ghosts,
+    /// contacts on the current positions with their gap terms, sorted by key. Collective.
+    fn detect(&mut self, comm: &dyn Comm) -> Result<(), String> {
+        let (me, size) = (comm.rank(), comm.size());
+        let first = !self.distributed;
+        if first {
+            self.rmax = comm.max_f64(self.p.radius_range().1);
+            let keep: Vec<usize> = (0..self.p.len()).filter(|i| i % size == me).collect();
+            self.p.permute(&keep);
+            self.halo.n_own = self.p.len();
+            self.distributed = true;
+        }
+        let n_own = self.halo.n_own;
+        self.p.truncate(n_own);
+        // the impulses, carried by id to the particles' new owners
+        let mut carried: halo::Carried<V3> = self
+            .keys
+            .iter()
+            .zip(&self.r)
+            .filter(|(_, r)| **r != [0.0; 3])
+            .map(|(k, r)| (*k, V3::new(r[0], r[1], r[2])))
+            .collect();
+        if size > 1 {
+            let mut work = vec![1u64; n_own];
+            for c in &self.contacts {
+                work[c.a as usize] += 1;
+            }
+            self.imbalance = decomp::imbalance(work.iter().sum(), comm);
+            if first || self.imbalance > self.balance_threshold {
+                let s: Vec<[f64; 3]> = self
+                    .p
+                    .x
+                    .iter()
+                    .map(|x| halo::reduced(&self.sbox, x))
+                    .collect();
+                self.decomp =
+                    Decomp::bisect(&s, &work, size, self.sbox.periodic, &self.sbox.len(), comm);
+                self.balances += 1;
+            }
+            let dest: Vec<usize> = self
+                .p
+                .x
+                .iter()
+                .map(|x| self.decomp.owner(&halo::reduced(&self.sbox, x)))
+                .collect();
+            halo::migrate(
+                &mut self.p,
+                &dest,
+                &mut carried,
+                &mut halo::Carried::<()>::new(),
+                comm,
+            );
+            carried.sort_unstable_by_key(|e| e.0);
+            carried.dedup_by_key(|e| e.0);
+        }
+        let n_own = self.p.len();
         let p = &self.p;
         let (dt, theta) = (self.params.dt, self.params.theta);
-        let rmax = p.radius.iter().fold(0.0f64, |a, &b| a.max(b));
         // a pair is a contact when it could touch within the step: the input's alert
         // distance plus what two spheres can close in one step at the largest speed
-        let vmax =
-            p.v.iter()
-                .zip(&p.w)
-                .zip(&p.radius)
-                .map(|((v, w), r)| v.norm() + w.norm() * r)
-                .fold(0.0f64, f64::max)
-                .max(self.walls.vel.iter().fold(0.0f64, |a, v| a.max(v.abs())))
-                + self.params.gravity.norm() * dt;
+        let vmax = p.v[..n_own]
+            .iter()
+            .zip(&p.w)
+            .zip(&p.radius)
+            .map(|((v, w), r)| v.norm() + w.norm() * r)
+            .fold(0.0f64, f64::max)
+            .max(self.walls.vel.iter().fold(0.0f64, |a, v| a.max(v.abs())))
+            + self.params.gravity.norm() * dt;
+        let vmax = comm.max_f64(vmax);
         let alert = self.params.alert + 2.0 * vmax * dt;
-        let cutoff = 2.0 * rmax + alert;
-        let (y, g): (Vec<V3>, Vec<[i32; 3]>) =
-            p.x.iter()
-                .map(|x| neighbor::frame(&self.sbox, x, &[0; 3]))
-                .unzip();
-        self.grid
-            .setup(&self.sbox, self.sbox.periodic, cutoff, &y)
-            .map_err(|e| e.0)?;
+        let cutoff = 2.0 * self.rmax + alert;
+        neighbor::check_periodic_box(&self.sbox, cutoff).map_err(|e| e.0)?;
+        self.halo
+            .build(&mut self.p, &self.decomp, &self.sbox, cutoff, comm);
+        let p = &self.p;
+        let span = [0, 1, 2].map(|k| self.decomp.domains[me].spans(k, &self.sbox.periodic));
+        let (y, g): (Vec<V3>, Vec<[i32; 3]>) = (0..p.len())
+            .map(|i| neighbor::frame(&self.sbox, &p.x[i], &self.halo.offset[i]))
+            .unzip();
+        let local = self
+            .grid
+            .setup(&self.sbox, span, cutoff, &y)
+            .map_err(|e| e.0)
+            .err();
+        if let Some(r) = comm.first_rank_with(local.is_some()) {
+            return Err(match local {
+                Some(e) if r == me => e,
+                _ => "another rank stopped the run (its message says why)".into(),
+            });
+        }
         self.grid.bin(&y);
-        neighbor::build_pairs(
-            &self.grid,
-            p,
-            &g,
-            &self.sbox,
-            alert,
-            p.len(),
-            &mut self.pairs,
-        );
-        neighbor::build_walls(p, p.len(), &self.sbox, alert, &mut self.wall_list);
+        neighbor::build_pairs(&self.grid, p, &g, &self.sbox, alert, n_own, &mut self.pairs);
+        neighbor::build_walls(p, n_own, &self.sbox, alert, &mut self.wall_list);
         let bias = |gap: f64, un: f64| (gap.max(0.0) + dt * (1.0 - theta) * un) / (theta * dt);
         let mut found: Vec<((u64, u64), Contact)> = Vec::new();
         for k in 0..self.pairs.a.len() {
             let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
+            // the rank of the lower id solves the contact
+            if a >= n_own {
+                continue;
+            }
             let d = p.x[b] + self.pairs.shift(k) - p.x[a];
             let dist = d.norm();
             let gap = dist - p.radius[a] - p.radius[b];
@@ -244,62 +525,106 @@ impl Cd {
         // warm start: the impulse the same contact had at the end of the last step
         // (the tangents are a fixed function of n, so a contact's frame turns only as much
         // as its normal does in one step)
-        let r: Vec<[f64; 3]> = found
+        if size == 1 {
+            carried.sort_unstable_by_key(|e| e.0);
+        }
+        self.r = found
             .iter()
             .map(|(key, _)| {
-                self.keys
-                    .binary_search(key)
+                carried
+                    .binary_search_by_key(key, |e| e.0)
                     .ok()
-                    .map_or([0.0; 3], |k| self.r[k])
+                    .map_or([0.0; 3], |k| {
+                        let v = carried[k].1;
+                        [v.x, v.y, v.z]
+                    })
             })
             .collect();
         self.keys = found.iter().map(|e| e.0).collect();
         self.contacts = found.into_iter().map(|e| e.1).collect();
-        self.r = r;
         Ok(())
     }
 
-    /// One Moreau–Jean step.
-    pub fn step(&mut self) -> Result<StepReport, String> {
+    /// One Moreau–Jean step. Collective.
+    pub fn step(&mut self, comm: &dyn Comm) -> Result<StepReport, String> {
+        let t = Instant::now();
         let (dt, theta) = (self.params.dt, self.params.theta);
-        self.detect()?;
-        let v_old = self.p.v.clone();
+        self.detect(comm)?;
+        self.timers.detect += t.elapsed();
+        let t = Instant::now();
+        let n_own = self.n_own();
+        let v_old = self.p.v[..n_own].to_vec();
+        let g = self.params.gravity;
         let mut vel = Velocities {
-            v: self
-                .p
-                .v
-                .iter()
-                .map(|v| v + self.params.gravity * dt)
-                .collect(),
+            v: self.p.v.iter().map(|v| v + g * dt).collect(),
             w: self.p.w.clone(),
             wall: self.walls.vel,
         };
-        // the pressure on the moving walls
+        for w in 0..6 {
+            if let Some(u) = self.walls.imposed[w] {
+                vel.wall[w] = u;
+            }
+        }
         let bodies = Bodies {
             inv_mass: &self.p.inv_mass,
             inv_inertia: &self.p.inv_inertia,
             wall_inv_mass: self.wall_inv_mass(),
         };
+        // the pressure on the moving walls
         if let Some(p) = self.walls.pressure {
             for w in 0..6 {
                 let area = crate::walls::Walls::area(&self.sbox, w);
                 vel.wall[w] -= dt * p * area * bodies.wall_inv_mass[w];
             }
         }
-        let solve = nlgs::solve(
+        let mut coupling = HaloCoupling::new(&self.halo, comm, &vel);
+        let solve = nlgs::solve_coupled(
             &bodies,
             &mut vel,
             &self.contacts,
             &mut self.r,
             &self.params.solver,
+            &mut coupling,
         );
-        if !solve.residual.is_finite() && !self.contacts.is_empty() {
+        self.timers.exchange += coupling.time;
+        self.timers.sweeps += solve.sweeps as u64;
+        self.timers.contact_iterations += (solve.sweeps * self.contacts.len()) as u64;
+        if comm
+            .first_rank_with(!solve.residual.is_finite() || !solve.change.is_finite())
+            .is_some()
+        {
             return Err(format!(
                 "step {}: the solver's residual is not finite",
                 self.step
             ));
         }
-        for i in 0..self.p.len() {
+        // net forces: m (v⁺ − v⁻) / dt − m g, and contact forces |r| / dt
+        let mut sums = [0.0; 8];
+        for i in 0..n_own {
+            let m = self.p.mass[i];
+            sums[0] += (m * ((vel.v[i] - v_old[i]) / dt - g)).norm();
+        }
+        for (c, r) in self.contacts.iter().zip(&self.r) {
+            if r[0] > 0.0 {
+                sums[1] += (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / dt;
+                sums[2] += 1.0;
+                if nlgs::wall_of(c.b).is_none() {
+                    sums[3] += 1.0;
+                }
+            }
+        }
+        sums[5] = n_own as f64;
+        sums[6] = self.contacts.len() as f64;
+        let mut force = [0.0; 6];
+        for (c, r) in self.contacts.iter().zip(&self.r) {
+            if let Some(w) = nlgs::wall_of(c.b) {
+                force[w] += r[0] / dt;
+            }
+        }
+        let mut all = [sums.to_vec(), force.to_vec()].concat();
+        global_sums(&mut all, comm);
+        self.walls.force.copy_from_slice(&all[8..14]);
+        for i in 0..n_own {
             self.p.x[i] += (vel.v[i] * theta + v_old[i] * (1.0 - theta)) * dt;
             self.p.x[i] = self.sbox.wrap(&self.p.x[i]);
         }
@@ -312,27 +637,32 @@ impl Cd {
             }
         }
         self.walls.vel = vel.wall;
-        self.walls.force = [0.0; 6];
-        for (c, r) in self.contacts.iter().zip(&self.r) {
-            if let Some(w) = nlgs::wall_of(c.b) {
-                self.walls.force[w] += r[0] / dt;
-            }
-        }
         self.p.v = vel.v;
         self.p.w = vel.w;
         self.step += 1;
         self.time += dt;
-        let active = self.r.iter().filter(|r| r[0] > 0.0).count();
-        Ok(StepReport {
+        let (n, nc) = (all[5].max(1.0), all[2]);
+        let mean_f = if nc > 0.0 { all[1] / nc } else { 0.0 };
+        self.last = StepReport {
             solve,
-            contacts: self.contacts.len(),
-            active,
-            max_overlap: self.max_overlap(),
-        })
+            contacts: all[6] as u64,
+            active: all[2] as u64,
+            active_pairs: all[3] as u64,
+            max_overlap: comm.max_f64(self.max_overlap()),
+            unbalanced: if mean_f > 0.0 {
+                all[0] / n / mean_f
+            } else if all[0] == 0.0 {
+                0.0
+            } else {
+                f64::INFINITY
+            },
+        };
+        self.timers.solve += t.elapsed();
+        Ok(self.last)
     }
 
-    /// Largest overlap now (brute force over the last step's contacts: they include every
-    /// pair that could touch).
+    /// Largest overlap now over this rank's contacts (they include every pair that could
+    /// touch).
     pub fn max_overlap(&self) -> f64 {
         (0..self.contacts.len())
             .map(|k| -self.gap(k))
@@ -359,6 +689,61 @@ impl Cd {
         }
     }
 
+    /// Global statistics of the current state, in MD's terms where they apply: the
+    /// contacts are those carrying an impulse, `elastic` is 0 (rigid), `unbalanced` is the
+    /// last step's, and the virial pressure is `Σ f·l / 3V` over the contacts (l: from a
+    /// centre to the contact point and on to the other centre, or the wall). Collective.
+    pub fn stats(&self, comm: &dyn Comm) -> crate::md::Stats {
+        let n_own = self.n_own();
+        let p = &self.p;
+        let dt = self.params.dt;
+        let mut x = [0.0; 5];
+        for i in 0..n_own {
+            let (m, v, w) = (p.mass[i], p.v[i], p.w[i]);
+            let inertia = if p.inv_inertia[i] > 0.0 {
+                1.0 / p.inv_inertia[i]
+            } else {
+                0.0
+            };
+            x[0] += 0.5 * m * v.norm_squared();
+            x[1] += 0.5 * inertia * w.norm_squared();
+            x[2] += 4.0 / 3.0 * std::f64::consts::PI * p.radius[i].powi(3);
+        }
+        let mut walls = 0.0;
+        for (c, r) in self.contacts.iter().zip(&self.r) {
+            if r[0] <= 0.0 {
+                continue;
+            }
+            let f = (c.n * r[0] + c.t1 * r[1] + c.t2 * r[2]) / dt;
+            let l = c.n * (c.arm_a + c.arm_b);
+            x[3] += f.dot(&l);
+            if nlgs::wall_of(c.b).is_some() {
+                walls += 1.0;
+            }
+        }
+        x[4] = walls;
+        global_sums(&mut x, comm);
+        let mut n = [n_own as u64];
+        comm.sum_u64(&mut n);
+        let n = n[0];
+        let vol = self.sbox.volume();
+        let pairs = self.last.active_pairs;
+        crate::md::Stats {
+            n,
+            pair_contacts: pairs,
+            wall_contacts: x[4] as u64,
+            ke: x[0] + x[1],
+            ke_trans: x[0],
+            elastic: 0.0,
+            unbalanced: self.last.unbalanced,
+            coordination: 2.0 * pairs as f64 / n.max(1) as f64,
+            solid_fraction: x[2] / vol,
+            wall_pressure: self.wall_pressure(),
+            virial_pressure: x[3] / (3.0 * vol),
+            ..Default::default()
+        }
+    }
+
     /// Mean normal contact forces of the last step, `r_n / dt`, N.
     pub fn normal_forces(&self) -> Vec<f64> {
         self.r.iter().map(|r| r[0] / self.params.dt).collect()
@@ -379,11 +764,7 @@ mod tests {
             mu: 0.4,
             mu_wall: 0.4,
             gravity: V3::new(0.0, 0.0, -9.81),
-            solver: Settings {
-                tolerance: 1e-8,
-                max_sweeps: 20_000,
-                check_every: 5,
-            },
+            solver: Settings::residual(1e-8, 20_000, 5),
         }
     }
 
@@ -421,7 +802,7 @@ mod tests {
         let x0 = p.x.clone();
         let mut cd = Cd::new(p, walled([1e-2, 1e-2, 3e-2]), params(1e-4));
         for _ in 0..50 {
-            let rep = cd.step().unwrap();
+            let rep = cd.step(&crate::domain::Serial).unwrap();
             assert!(rep.solve.converged, "{rep:?}");
         }
         let f = cd.normal_forces();
@@ -463,7 +844,7 @@ mod tests {
         let weight: f64 = p.mass.iter().sum::<f64>() * 9.81;
         let mut cd = Cd::new(p, walled([6e-3, 6e-3, 1e-2]), params(1e-4));
         for _ in 0..20 {
-            let rep = cd.step().unwrap();
+            let rep = cd.step(&crate::domain::Serial).unwrap();
             assert!(rep.solve.converged, "{rep:?}");
         }
         assert!(cd.r.iter().flatten().all(|v| v.is_finite()));
@@ -498,7 +879,7 @@ mod tests {
         pr.solver.max_sweeps = 100_000;
         let mut cd = Cd::new(p, walled([6e-3, 6e-3, 4e-2]), pr);
         for _ in 0..20 {
-            let rep = cd.step().unwrap();
+            let rep = cd.step(&crate::domain::Serial).unwrap();
             assert!(rep.solve.converged, "{rep:?}");
         }
         let floor = floor_force(&cd);
@@ -520,7 +901,7 @@ mod tests {
         let weight: f64 = p.mass.iter().sum::<f64>() * 9.81;
         let mut cd = Cd::new(p, walled([2e-2, 2e-2, 3e-2]), pr);
         for _ in 0..200 {
-            let rep = cd.step().unwrap();
+            let rep = cd.step(&crate::domain::Serial).unwrap();
             assert!(rep.solve.residual.is_finite(), "{rep:?}");
             assert!(rep.max_overlap < 1e-3 * rs, "{rep:?}");
         }
@@ -574,7 +955,7 @@ mod tests {
         let v0 = cd.sbox.volume();
         let mut steps = 0;
         let settled = loop {
-            let rep = cd.step().unwrap();
+            let rep = cd.step(&crate::domain::Serial).unwrap();
             steps += 1;
             let err = (0..6)
                 .map(|w| (cd.wall_stress(w) - 100.0).abs() / 100.0)
@@ -605,7 +986,7 @@ mod tests {
         assert!(nu > 0.45 && nu < 0.7, "solid fraction {nu}");
         // the state file's view, analysed: static, so the particle stresses add up to the
         // wall stress, and every force is compressive
-        let st = cd.state("", "compaction", true);
+        let st = cd.state("", "compaction", true, &crate::domain::Serial);
         assert_eq!(st.meta.method, "cd");
         let a = crate::analysis::analyze(
             crate::analysis::Sample::from_state(st, std::path::Path::new("cd.h5"), "CD").unwrap(),
@@ -640,7 +1021,7 @@ mod tests {
         let mut cd = Cd::new(p, walled([9.6e-3, 9.6e-3, 2e-2]), pr);
         let mut worst = 0.0f64;
         for _ in 0..1500 {
-            let rep = cd.step().unwrap();
+            let rep = cd.step(&crate::domain::Serial).unwrap();
             worst = worst.max(rep.max_overlap);
             assert!(cd.p.v.iter().all(|v| v.iter().all(|c| c.is_finite())));
         }

@@ -14,6 +14,23 @@ use schema::{Input, StageIn};
 pub enum Method {
     /// Molecular dynamics: soft contacts, explicit time stepping.
     Md,
+    /// Contact dynamics: rigid particles, Moreau–Jean stepping, nonlinear Gauss–Seidel.
+    Cd,
+}
+
+/// The contact-dynamics settings of a scene (`[cd]`), SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CdSettings {
+    /// Time step, s.
+    pub dt: f64,
+    /// θ of the scheme.
+    pub theta: f64,
+    /// Alert distance, m (None: 1e-3 of the smallest diameter).
+    pub alert: Option<f64>,
+    /// Solver settings (tolerance, criterion, sweep cap, check and exchange intervals).
+    pub solver: crate::cd::nlgs::Settings,
+    /// Mass of a stress-controlled wall, kg (None: the particles' total mass).
+    pub wall_mass: Option<f64>,
 }
 
 /// How the normal damping is given.
@@ -181,6 +198,8 @@ pub struct Scene {
     pub title: String,
     /// Method.
     pub method: Method,
+    /// The contact-dynamics settings (method = "cd").
+    pub cd: Option<CdSettings>,
     /// Particles.
     pub packing: PackingSource,
     /// Material.
@@ -320,7 +339,7 @@ fn required_hint(key: &str) -> String {
     let last = last.split('[').next().unwrap_or(last);
     match last {
         "version" => "the format version of the input file; allowed: 1".into(),
-        "method" => "the method; allowed: \"md\"".into(),
+        "method" => "the method; allowed: \"md\", \"cd\"".into(),
         "particles" => "a [particles] table: `count`, `d_min`, `d_max`, `density`, `solid_fraction` to generate a packing, or `file` to read one".into(),
         "material" => "a [material] table with `kn`, `mu` and `restitution` or `gamma_n`".into(),
         "kn" => "the normal stiffness kn, N/m; allowed: a number > 0".into(),
@@ -454,14 +473,15 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
     }
     let method = match inp.method.as_str() {
         "md" => Method::Md,
-        "cd" => {
+        "cd" => Method::Cd,
+        m => {
             return Err(c.err(
                 "method",
-                "\"cd\" (contact dynamics) is not available in this version; allowed: \"md\"",
+                format!("unknown method \"{m}\"; allowed: \"md\", \"cd\""),
             ))
         }
-        m => return Err(c.err("method", format!("unknown method \"{m}\"; allowed: \"md\""))),
     };
+    let cd = cd_settings(&c, method, &inp)?;
     let cohesion = wet(&c, inp.effects.cohesion, inp.liquid.as_ref())?;
     let gravity = match inp.effects.gravity {
         Some(g) if g.iter().any(|x| !x.is_finite()) => {
@@ -472,7 +492,33 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
 
     // Material.
     let m = &inp.material;
-    let kn = c.positive("material.kn", m.kn)?;
+    if method == Method::Cd {
+        for (k, set) in [
+            ("kn", m.kn.is_some()),
+            ("kt", m.kt.is_some()),
+            ("restitution", m.restitution.is_some()),
+            ("gamma_n", m.gamma_n.is_some()),
+            ("gamma_t", m.gamma_t.is_some()),
+        ] {
+            if set {
+                return Err(c.err(
+                    &format!("material.{k}"),
+                    "is not used by method = \"cd\" (rigid particles: friction `mu` is the only material parameter); allowed in [material]: `mu`",
+                ));
+            }
+        }
+    }
+    let kn = match (m.kn, method) {
+        (Some(kn), _) => c.positive("material.kn", kn)?,
+        (None, Method::Md) => {
+            return Err(c.err(
+                "material.kn",
+                "is required: the normal stiffness kn, N/m; allowed: a number > 0",
+            ))
+        }
+        // rigid: no stiffness (the MD laws are never built)
+        (None, Method::Cd) => 1.0,
+    };
     let kt = match m.kt {
         Some(kt) => c.non_negative("material.kt", kt)?,
         None => 2.0 / 7.0 * kn,
@@ -494,6 +540,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
             Damping::Restitution(e)
         }
         (None, Some(g)) => Damping::Rate(c.non_negative("material.gamma_n", g)?),
+        (None, None) if method == Method::Cd => Damping::Restitution(1.0),
         (None, None) => {
             return Err(c.err(
                 "material.restitution",
@@ -724,17 +771,18 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
     };
 
     // MD.
-    if method == Method::Md && inp.md.dt.is_some() && inp.md.dt_fraction.is_some() {
+    let md = inp.md.clone().unwrap_or_default();
+    if method == Method::Md && md.dt.is_some() && md.dt_fraction.is_some() {
         return Err(c.err(
             "md.dt_fraction",
             "give either `dt` or `dt_fraction`, not both",
         ));
     }
-    let dt = match inp.md.dt {
+    let dt = match md.dt {
         Some(dt) => Some(c.positive("md.dt", dt)?),
         None => None,
     };
-    let dt_fraction = match inp.md.dt_fraction {
+    let dt_fraction = match md.dt_fraction {
         Some(f) => {
             let f = c.positive("md.dt_fraction", f)?;
             if f > DT_STABILITY_FRACTION {
@@ -744,7 +792,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         }
         None => 0.02,
     };
-    let skin = match inp.md.skin {
+    let skin = match md.skin {
         Some(s) => Some(c.positive("md.skin", s)?),
         None => None,
     };
@@ -756,7 +804,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
     let mut stages = Vec::new();
     let mut have_pressure = false;
     for (i, s) in inp.stages.iter().enumerate() {
-        stages.push(stage(&c, i, s, &periodic, &mut have_pressure)?);
+        stages.push(stage(&c, i, s, &periodic, &mut have_pressure, method)?);
     }
     let wet_stages: Vec<usize> = (0..stages.len())
         .filter(|&i| stages[i].kind == StageKind::Wet)
@@ -805,6 +853,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         text: text.to_string(),
         title: inp.title.clone(),
         method,
+        cd,
         packing,
         material,
         friction: inp.effects.friction,
@@ -876,12 +925,120 @@ fn fp_is_h5(p: &PackingSource) -> bool {
     matches!(p, PackingSource::File { path, .. } if path.extension().is_some_and(|e| e == "h5"))
 }
 
+/// The `[cd]` table: required with method = "cd", refused otherwise, and the MD-only
+/// tables and keys refused with it.
+fn cd_settings(c: &Checker, method: Method, inp: &Input) -> Result<Option<CdSettings>, InputError> {
+    use crate::cd::nlgs::{Criterion, Settings};
+    if method == Method::Md {
+        if inp.cd.is_some() {
+            return Err(c.err(
+                "cd",
+                "the [cd] table belongs to method = \"cd\"; this input has method = \"md\" (its settings are in [md])",
+            ));
+        }
+        return Ok(None);
+    }
+    if inp.md.is_some() {
+        return Err(c.err(
+            "md",
+            "the [md] table belongs to method = \"md\"; a contact-dynamics input has a [cd] table instead",
+        ));
+    }
+    if inp.effects.cohesion {
+        return Err(c.err(
+            "effects.cohesion",
+            "capillary cohesion is available with method = \"md\" only (the wet samples S6 and S7 are MD); allowed with \"cd\": false",
+        ));
+    }
+    for (k, set) in [
+        ("servo_gain", inp.walls.servo_gain.is_some()),
+        ("max_speed", inp.walls.max_speed.is_some()),
+        ("inertial_number", inp.walls.inertial_number.is_some()),
+    ] {
+        if set {
+            return Err(c.err(
+                &format!("walls.{k}"),
+                "belongs to MD's wall servo; in contact dynamics a stress-controlled wall is a rigid body under the force p A (its mass is cd.wall_mass); allowed in [walls] with \"cd\": `friction`",
+            ));
+        }
+    }
+    let Some(t) = &inp.cd else {
+        return Err(c.err(
+            "cd",
+            "is required with method = \"cd\": a [cd] table with at least `dt`, the time step in s",
+        ));
+    };
+    let dt = c.positive(
+        "cd.dt",
+        c.required(
+            "cd.dt",
+            t.dt,
+            "with method = \"cd\": the time step in s, a number > 0",
+        )?,
+    )?;
+    let theta = t.theta.unwrap_or(1.0);
+    if !(0.5..=1.0).contains(&theta) {
+        return Err(c.err("cd.theta", format!("must be in [0.5, 1], got {theta}")));
+    }
+    let alert = match t.alert {
+        Some(a) => Some(c.non_negative("cd.alert", a)?),
+        None => None,
+    };
+    let tolerance = t.tolerance.unwrap_or(1e-4);
+    if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 1.0) {
+        return Err(c.err(
+            "cd.tolerance",
+            format!("must be in (0, 1), got {tolerance}"),
+        ));
+    }
+    let criterion = match t.criterion.as_deref().unwrap_or("residual") {
+        "residual" => Criterion::Residual,
+        "change" => Criterion::Change,
+        "both" => Criterion::Both,
+        o => {
+            return Err(c.err(
+                "cd.criterion",
+                format!("unknown criterion \"{o}\"; allowed: \"residual\", \"change\", \"both\""),
+            ))
+        }
+    };
+    let count = |k: &str, v: Option<u64>, d: u64| -> Result<usize, InputError> {
+        let v = v.unwrap_or(d);
+        if v == 0 || v > u32::MAX as u64 {
+            return Err(c.err(
+                &format!("cd.{k}"),
+                format!("must be an integer in [1, {}], got {v}", u32::MAX),
+            ));
+        }
+        Ok(v as usize)
+    };
+    let solver = Settings {
+        tolerance,
+        max_sweeps: count("max_sweeps", t.max_sweeps, 10_000)?,
+        check_every: count("check_every", t.check_every, 10)?,
+        criterion,
+        exchange_every: count("exchange_every", t.exchange_every, 1)?,
+    };
+    let wall_mass = match t.wall_mass {
+        Some(m) => Some(c.positive("cd.wall_mass", m)?),
+        None => None,
+    };
+    Ok(Some(CdSettings {
+        dt,
+        theta,
+        alert,
+        solver,
+        wall_mass,
+    }))
+}
+
 fn stage(
     c: &Checker,
     i: usize,
     s: &StageIn,
     periodic: &[bool; 3],
     have_pressure: &mut bool,
+    method: Method,
 ) -> Result<Stage, InputError> {
     let key = |k: &str| format!("stage[{i}].{k}");
     let not_for = |k: &str, set: bool, kind: &str| -> Result<(), InputError> {
@@ -1126,7 +1283,11 @@ fn stage(
     };
     let max_unbalanced = s.max_unbalanced.unwrap_or(1e-3);
     c.positive(&key("max_unbalanced"), max_unbalanced)?;
-    let max_ke_ratio = s.max_ke_ratio.unwrap_or(1e-3);
+    // MD: kinetic over elastic energy; CD (no elastic energy): kinetic energy over p V
+    let max_ke_ratio = s.max_ke_ratio.unwrap_or(match method {
+        Method::Md => 1e-3,
+        Method::Cd => 1e-8,
+    });
     c.positive(&key("max_ke_ratio"), max_ke_ratio)?;
     let max_ke_per_particle = match s.max_ke_per_particle {
         Some(v) => Some(c.positive(&key("max_ke_per_particle"), v)?),
@@ -1136,7 +1297,10 @@ fn stage(
     if max_steps == 0 {
         return Err(c.err(&key("max_steps"), "must be >= 1"));
     }
-    let check_every = s.check_every.unwrap_or(100);
+    let check_every = s.check_every.unwrap_or(match method {
+        Method::Md => 100,
+        Method::Cd => 10,
+    });
     if check_every == 0 {
         return Err(c.err(&key("check_every"), "must be >= 1"));
     }

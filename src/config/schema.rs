@@ -30,8 +30,9 @@ pub struct Input {
     #[serde(default)]
     pub walls: WallsIn,
     /// Molecular-dynamics numerical parameters.
-    #[serde(default)]
-    pub md: MdIn,
+    pub md: Option<MdIn>,
+    /// Contact-dynamics numerical parameters.
+    pub cd: Option<CdIn>,
     /// The protocol: an ordered list of stages.
     #[serde(rename = "stage")]
     pub stages: Vec<StageIn>,
@@ -115,7 +116,7 @@ pub struct ParticlesIn {
 #[serde(deny_unknown_fields)]
 pub struct MaterialIn {
     /// Normal stiffness kn, N/m.
-    pub kn: f64,
+    pub kn: Option<f64>,
     /// Tangential stiffness kt, N/m (default 2/7 kn).
     pub kt: Option<f64>,
     /// Normal restitution coefficient e in (0, 1]; gives γn = 2ζ√(kn m*). Exclusive with `gamma_n`.
@@ -220,6 +221,30 @@ pub struct MdIn {
     pub dt_fraction: Option<f64>,
     /// Verlet skin, m (default 0.1 × d_min).
     pub skin: Option<f64>,
+}
+
+/// `[cd]`: contact dynamics (method = "cd").
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct CdIn {
+    /// Time step, s (required).
+    pub dt: Option<f64>,
+    /// θ of the Moreau–Jean scheme, in [0.5, 1] (default 1).
+    pub theta: Option<f64>,
+    /// Alert distance, m (default 1e-3 of the smallest diameter).
+    pub alert: Option<f64>,
+    /// Tolerance of the convergence criterion (default 1e-4).
+    pub tolerance: Option<f64>,
+    /// "residual" (default), "change" or "both".
+    pub criterion: Option<String>,
+    /// Sweep cap per step (default 10,000).
+    pub max_sweeps: Option<u64>,
+    /// Sweeps between two evaluations of the criterion (default 10).
+    pub check_every: Option<u64>,
+    /// Sweeps between two halo exchanges in a distributed solve (default 1).
+    pub exchange_every: Option<u64>,
+    /// Mass of a stress-controlled wall, kg (default: the particles' total mass).
+    pub wall_mass: Option<f64>,
 }
 
 /// One `[[stage]]` of the protocol.

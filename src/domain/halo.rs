@@ -395,6 +395,46 @@ impl Halo {
         }
     }
 
+    /// The reverse of [`Halo::to_ghosts`]: adds each ghost's `k` numbers into its owner's
+    /// entries (ghosts from other ranks in the order of their ranks, then this rank's own
+    /// periodic images: the same bits on every run); the ghosts' entries are left as they
+    /// were. Collective over the neighbouring ranks.
+    pub fn add_to_owners(&self, vals: &mut [f64], k: usize, comm: &dyn Comm) {
+        let mut rbuf: Vec<Vec<f64>> = self
+            .sends
+            .iter()
+            .map(|(_, list)| vec![0.0; k * list.len()])
+            .collect();
+        if !self.sends.is_empty() || !self.recvs.is_empty() {
+            let sends: Vec<(usize, &[f64])> = self
+                .recvs
+                .iter()
+                .map(|&(r, first, count)| (r, &vals[k * first..k * (first + count)]))
+                .collect();
+            let mut recvs: Vec<(usize, &mut [f64])> = self
+                .sends
+                .iter()
+                .zip(rbuf.iter_mut())
+                .map(|((r, _), b)| (*r, &mut b[..]))
+                .collect();
+            comm.exchange_f64(&sends, &mut recvs);
+        }
+        for ((_, list), b) in self.sends.iter().zip(&rbuf) {
+            for (q, &i) in list.iter().enumerate() {
+                let i = i as usize;
+                for c in 0..k {
+                    vals[k * i + c] += b[k * q + c];
+                }
+            }
+        }
+        for &(i, g) in &self.self_copies {
+            let (i, g) = (i as usize, g as usize);
+            for c in 0..k {
+                vals[k * i + c] += vals[k * g + c];
+            }
+        }
+    }
+
     /// Ranks this rank exchanges ghosts with (sends to or receives from).
     pub fn neighbours(&self) -> usize {
         let mut r: Vec<usize> = self.sends.iter().map(|s| s.0).collect();

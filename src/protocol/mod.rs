@@ -13,6 +13,8 @@ use crate::laws::{CohesionLaw, NormalLaw, TangentialLaw};
 use crate::md::{Md, Stats, StepError};
 use crate::walls::Walls;
 
+pub mod cd;
+
 /// Writes a state file (collective); given by the application so that the protocol does
 /// not know about MPI.
 pub type WriteFn<'a> = dyn Fn(&Path, &State) -> Result<(), String> + 'a;
@@ -53,6 +55,8 @@ pub struct StageReport {
 pub enum RunError {
     /// A step failed; the last good state was written to the named file (if any).
     Step(StepError, Option<String>),
+    /// A contact-dynamics step failed (the message), the last good state as above.
+    Cd(String, Option<String>),
     /// An output file could not be written.
     Io(String),
 }
@@ -62,6 +66,8 @@ impl std::fmt::Display for RunError {
         match self {
             RunError::Step(e, Some(file)) => write!(f, "{e}; the last good state is in {file}"),
             RunError::Step(e, None) => write!(f, "{e}"),
+            RunError::Cd(e, Some(file)) => write!(f, "{e}; the last good state is in {file}"),
+            RunError::Cd(e, None) => write!(f, "{e}"),
             RunError::Io(m) => write!(f, "{m}"),
         }
     }
@@ -480,7 +486,12 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 rate_steps = 0;
                 good.clone_from(md);
                 if let Some(t) = &mut triaxial {
-                    t.record(md.step, md.time, &md.walls, &md.sbox);
+                    t.record(
+                        md.step,
+                        md.time,
+                        &wall_stresses(&md.walls, &md.sbox),
+                        &md.sbox,
+                    );
                 }
             }
             if scene.output.save_every > 0 && md.step % scene.output.save_every == 0 {
@@ -502,7 +513,12 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         let stats = md.stats(comm);
         if let Some(mut t) = triaxial.take() {
             md.walls.imposed = [None; 6];
-            t.record(md.step, md.time, &md.walls, &md.sbox);
+            t.record(
+                md.step,
+                md.time,
+                &wall_stresses(&md.walls, &md.sbox),
+                &md.sbox,
+            );
             let last = t.rows.last().copied().unwrap_or_default();
             log.line(&format!(
                 "# stage {} \"{}\": axial strain {:.5}, volumetric strain {:.5}, axial stress {:.6e} Pa, lateral {:.6e} Pa, q {:.6e} Pa, q/p {:.4}; table triaxial-{}.csv",
@@ -602,6 +618,10 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     Ok(reports)
 }
 
+fn wall_stresses(walls: &Walls, sbox: &crate::domain::SimBox) -> [f64; 6] {
+    std::array::from_fn(|w| walls.stress(sbox, w))
+}
+
 /// Distributes the liquid now and logs how (collective).
 fn wet_now<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     md: &mut Md<N, T, C>,
@@ -675,21 +695,32 @@ fn criteria_hold<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
 }
 
 fn describe(stage: &Stage) -> String {
+    describe_for(stage, false)
+}
+
+/// The log's description of a stage; `cd`: in contact dynamics' terms (stress-controlled
+/// rigid walls, kinetic energy over p V).
+pub(crate) fn describe_for(stage: &Stage, cd: bool) -> String {
     let ke = stage
         .max_ke_per_particle
         .map(|m| format!(", ke/particle <= {m:.1e} J"))
         .unwrap_or_default();
-    format!("{}{ke}", describe_kind(stage))
+    format!("{}{ke}", describe_kind(stage, cd))
 }
 
-fn describe_kind(stage: &Stage) -> String {
+fn describe_kind(stage: &Stage, cd: bool) -> String {
+    let (walls_by, ke) = if cd {
+        ("stress-controlled rigid walls", "ke/(pV)")
+    } else {
+        ("the servo walls", "ke/elastic")
+    };
     match &stage.kind {
         StageKind::Compaction { pressure, tolerance } => format!(
-            "compaction at {pressure} Pa by the servo walls (every non-periodic axis) until every wall is within {tolerance} of it, unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
+            "compaction at {pressure} Pa by {walls_by} (every non-periodic axis) until every wall is within {tolerance} of it, unbalanced <= {:.1e}, {ke} <= {:.1e} (at most {} steps)",
             stage.max_unbalanced, stage.max_ke_ratio, stage.max_steps
         ),
         StageKind::Relaxation { walls, pressure } => format!(
-            "relaxation, walls {:?}{}, until unbalanced <= {:.1e}, ke/elastic <= {:.1e} (at most {} steps)",
+            "relaxation, walls {:?}{}, until unbalanced <= {:.1e}, {ke} <= {:.1e} (at most {} steps)",
             walls,
             pressure.map(|p| format!(" at {p} Pa")).unwrap_or_default(),
             stage.max_unbalanced,
@@ -774,13 +805,19 @@ impl Triaxial {
         (self.l0 - sbox.len()[self.axis]) / self.l0
     }
 
-    /// Adds a row.
-    pub fn record(&mut self, step: u64, time: f64, walls: &Walls, sbox: &crate::domain::SimBox) {
+    /// Adds a row, from the stress on each wall.
+    pub fn record(
+        &mut self,
+        step: u64,
+        time: f64,
+        stress: &[f64; 6],
+        sbox: &crate::domain::SimBox,
+    ) {
         let a = self.axis;
-        let axial = 0.5 * (walls.stress(sbox, 2 * a) + walls.stress(sbox, 2 * a + 1));
+        let axial = 0.5 * (stress[2 * a] + stress[2 * a + 1]);
         let lateral = (0..6)
             .filter(|w| w / 2 != a)
-            .map(|w| walls.stress(sbox, w))
+            .map(|w| stress[w])
             .sum::<f64>()
             / 4.0;
         self.rows.push(TriaxialRow {

@@ -1,0 +1,218 @@
+//! A contact-dynamics run (method = "cd"): the CD system of a scene, `granmpi check`'s
+//! report of it, and the run with its closing figures.
+
+use std::path::Path;
+
+use super::{exit, open_output, report, Options};
+use crate::cd::step::{Cd, Params};
+use crate::config::{Scene, StageKind};
+use crate::domain::{mpi_comm::MpiComm, Comm, SimBox};
+use crate::io::h5;
+use crate::particles::{Particles, V3};
+
+/// The CD system of a scene (every rank holds the whole packing; the first step
+/// distributes it) and the mass of a stress-controlled wall.
+pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> (Cd, f64) {
+    let s = scene
+        .cd
+        .expect("a CD scene has CD settings (config refuses one without)");
+    let (rmin, _) = particles.radius_range();
+    let wall_mass = s
+        .wall_mass
+        .unwrap_or_else(|| particles.mass.iter().sum::<f64>());
+    let params = Params {
+        dt: s.dt,
+        theta: s.theta,
+        alert: s.alert.unwrap_or(2e-3 * rmin),
+        mu: if scene.friction {
+            scene.material.mu
+        } else {
+            0.0
+        },
+        mu_wall: if scene.friction {
+            scene.wall_friction
+        } else {
+            0.0
+        },
+        gravity: scene.gravity.map(V3::from).unwrap_or_else(V3::zeros),
+        solver: s.solver,
+    };
+    let mut cd = Cd::new(particles, sbox, params);
+    cd.balance_threshold = scene.balance_threshold;
+    (cd, wall_mass)
+}
+
+fn print_check(scene: &Scene, cd: &Cd, wall_mass: f64) {
+    let p = &cd.p;
+    let (rmin, rmax) = p.radius_range();
+    let l = cd.sbox.len();
+    let pr = &cd.params;
+    let s = &pr.solver;
+    println!("input            {}", scene.path.display());
+    println!("method           cd (rigid spheres, Moreau–Jean, nonlinear Gauss–Seidel)");
+    println!("particles        {}", p.len());
+    println!(
+        "diameters        {:.4e} .. {:.4e} m",
+        2.0 * rmin,
+        2.0 * rmax
+    );
+    println!(
+        "box              [{:.4e}, {:.4e}, {:.4e}] m, boundaries {:?}",
+        l.x,
+        l.y,
+        l.z,
+        scene.periodic.map(|p| if p { "periodic" } else { "walls" })
+    );
+    println!(
+        "solid fraction   {:.5}",
+        p.solid_volume() / cd.sbox.volume()
+    );
+    println!("friction         mu {} (walls {})", pr.mu, pr.mu_wall);
+    println!("dt, theta        {:.6e} s, {}", pr.dt, pr.theta);
+    println!(
+        "alert distance   {:.4e} m (+ 2 v_max dt each step)",
+        pr.alert
+    );
+    println!(
+        "solver           {:?} <= {:.1e}, at most {} sweeps, checked every {}, halo exchange every {} sweep(s)",
+        s.criterion, s.tolerance, s.max_sweeps, s.check_every, s.exchange_every
+    );
+    println!("wall mass        {wall_mass:.6e} kg");
+    for (k, st) in scene.stages.iter().enumerate() {
+        let extra = match &st.kind {
+            StageKind::Compaction { pressure, .. } => {
+                let rho = p.mass.iter().sum::<f64>() / p.solid_volume();
+                format!(
+                    ", inertial time <d> sqrt(rho/p) = {:.4e} s = {:.1} dt",
+                    (rmin + rmax) * (rho / pressure).sqrt(),
+                    (rmin + rmax) * (rho / pressure).sqrt() / pr.dt
+                )
+            }
+            _ => String::new(),
+        };
+        println!(
+            "stage {:<2}         {} ({:?}){extra}",
+            k + 1,
+            st.name,
+            st.kind
+        );
+    }
+}
+
+/// Runs (or checks) a CD scene on every rank; returns the exit code.
+pub fn run(
+    scene: &Scene,
+    opts: &Options,
+    comm: &MpiComm,
+    particles: Particles,
+    sbox: SimBox,
+) -> i32 {
+    let root = comm.rank() == 0;
+    let (mut cd, wall_mass) = prepare(scene, particles, sbox);
+    if opts.command == super::Command::Check {
+        if root {
+            print_check(scene, &cd, wall_mass);
+        }
+        return exit::OK;
+    }
+    let (out_dir, mut tee) = match open_output(scene, opts, comm) {
+        Ok(x) => x,
+        Err(e) => return report(e),
+    };
+    let mut log = crate::protocol::Log {
+        out: if root { Some(&mut tee) } else { None },
+    };
+    let n = cd.p.len();
+    log.line(&format!(
+        "# granmpi {} — {}",
+        env!("CARGO_PKG_VERSION"),
+        scene.path.display()
+    ));
+    if !scene.title.is_empty() {
+        log.line(&format!("# {}", scene.title));
+    }
+    let s = &cd.params.solver;
+    log.line(&format!(
+        "# {n} rigid spheres, {} rank(s), contact dynamics: Moreau–Jean (theta {}), dt {:.4e} s, alert {:.3e} m; nonlinear Gauss–Seidel with the exact local Signorini–Coulomb solution, {:?} <= {:.1e}, at most {} sweeps, checked every {}; wall mass {:.4e} kg",
+        comm.size(),
+        cd.params.theta,
+        cd.params.dt,
+        cd.params.alert,
+        s.criterion,
+        s.tolerance,
+        s.max_sweeps,
+        s.check_every,
+        wall_mass
+    ));
+    if comm.size() > 1 {
+        log.line(&format!(
+            "# {} domains by recursive coordinate bisection (re-balanced when the imbalance exceeds {}); each rank sweeps its own contacts, the shared particles' velocities are exchanged every {} sweep(s) and before every test of the criterion, which is global",
+            comm.size(),
+            cd.balance_threshold,
+            s.exchange_every
+        ));
+    }
+    let world = &comm.world;
+    let write = |path: &Path, st: &h5::State| {
+        h5::write_state(path, st, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
+    };
+    let t0 = std::time::Instant::now();
+    let result =
+        crate::protocol::cd::run(&mut cd, scene, comm, &out_dir, &write, &mut log, wall_mass);
+    let total = t0.elapsed().as_secs_f64();
+    match result {
+        Ok(reports) => {
+            log.line("# time per stage of the protocol:");
+            for (k, r) in reports.iter().enumerate() {
+                log.line(&format!(
+                    "#   {:>2} {:<24} {:>10} steps {:>10.2} s  {}",
+                    k + 1,
+                    r.name,
+                    r.steps,
+                    r.seconds,
+                    if r.converged {
+                        "converged"
+                    } else {
+                        "NOT CONVERGED"
+                    }
+                ));
+            }
+            let t = cd.timers;
+            let mut secs = [
+                t.detect.as_secs_f64(),
+                t.solve.as_secs_f64(),
+                t.exchange.as_secs_f64(),
+            ];
+            comm.max_f64s(&mut secs);
+            let mut ci = [t.contact_iterations];
+            comm.sum_u64(&mut ci);
+            log.line(&format!(
+                "# time per stage of the step (largest over the {} rank(s)): detection {:.3} s, solve {:.3} s (of which exchanges {:.3} s); {} sweeps, {:.4e} contact-iterations in all, {:.3} M contact-iterations/s per rank in the solve",
+                comm.size(),
+                secs[0],
+                secs[1],
+                secs[2],
+                t.sweeps,
+                ci[0] as f64,
+                ci[0] as f64 / secs[1].max(1e-12) / comm.size() as f64 / 1e6
+            ));
+            log.line(&format!(
+                "# total {total:.3} s, {} load balances, imbalance {:.3}; final state {}",
+                cd.balances,
+                cd.imbalance,
+                out_dir.join("final.h5").display()
+            ));
+            if reports.iter().any(|r| !r.converged) {
+                log.line("# WARNING: at least one stage did not converge (see above); the files say converged = 0");
+            }
+            exit::OK
+        }
+        Err(crate::protocol::RunError::Io(m)) => {
+            if root {
+                eprintln!("granmpi: error: {m}");
+            }
+            exit::IO
+        }
+        Err(e) => report((exit::RUN_FAILED, root.then(|| e.to_string()))),
+    }
+}
