@@ -41,7 +41,8 @@ pub fn solve(q: [f64; 3], inv_wn: f64, inv_wt: f64, mu: f64) -> [f64; 3] {
 #[inline]
 pub fn project(x: [f64; 3], mu: f64) -> [f64; 3] {
     let xt = (x[1] * x[1] + x[2] * x[2]).sqrt();
-    if xt <= mu * x[0] {
+    // (x_n >= 0: with mu = 0 the test xt <= mu x_n would otherwise accept x_t = 0, x_n < 0)
+    if xt <= mu * x[0] && x[0] >= 0.0 {
         return x;
     }
     if mu * xt <= -x[0] {
@@ -69,6 +70,18 @@ mod tests {
 
     fn u_of(q: [f64; 3], r: [f64; 3], wn: f64, wt: f64) -> [f64; 3] {
         [q[0] + wn * r[0], q[1] + wt * r[1], q[2] + wt * r[2]]
+    }
+
+    #[test]
+    fn frictionless_projection_and_an_open_frictionless_contact() {
+        // mu = 0: the cone is the half-line r_t = 0, r_n >= 0
+        assert_eq!(project([-2.0, 0.0, 0.0], 0.0), [0.0; 3]);
+        assert_eq!(project([-2.0, 1.0, 0.0], 0.0), [0.0; 3]);
+        assert_eq!(project([2.0, 1.0, -1.0], 0.0), [2.0, 0.0, 0.0]);
+        // an open contact (separating, no impulse) solves the problem: zero residual
+        assert_eq!(residual2([0.0; 3], [1e-3, 0.0, 0.0], 0.0), 0.0);
+        assert_eq!(residual2([0.0; 3], [1e-3, 2e-3, 0.0], 0.0), 0.0);
+        assert_eq!(residual2([0.0; 3], [1e-3, 2e-3, 0.0], 0.4), 0.0);
     }
 
     #[test]

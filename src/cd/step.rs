@@ -962,12 +962,14 @@ mod tests {
                 .fold(0.0, f64::max);
             // the box no longer deforms (the rate of change of its lengths: a rigid drift of
             // the whole sample between frictionless walls never dies out, nor does a free
-            // rattler without gravity, so neither speeds nor kinetic energy are criteria)
+            // rattler without gravity, so neither speeds nor kinetic energy are criteria);
+            // a solve to a tolerance leaves a creep of about 1e-6 m/s at 1e-6 (ε̇ ~ 1e-4 1/s,
+            // an inertial number ε̇ <d> √(ρ/p) ~ 5e-7)
             let v = cd.walls.vel;
             let rate = (0..3)
                 .map(|k| (v[2 * k] + v[2 * k + 1]).abs())
                 .fold(0.0, f64::max);
-            if rep.solve.converged && err < 1e-4 && rate < 1e-9 {
+            if rep.solve.converged && err < 1e-4 && rate < 2e-6 {
                 break true;
             }
             if steps >= 20_000 {
