@@ -370,19 +370,27 @@ impl Cd {
             .fold(0.0, f64::max)
     }
 
-    /// Distributes the particles at the first call, then (every step): migration with the
+    /// Shares the particles out at the first call (every rank holds the whole packing until
+    /// then; each keeps every `size`-th one, and the first step's balance sends them to their
+    /// domains); does nothing afterwards. Collective.
+    pub fn distribute(&mut self, comm: &dyn Comm) {
+        if self.distributed {
+            return;
+        }
+        let (me, size) = (comm.rank(), comm.size());
+        self.rmax = comm.max_f64(self.p.radius_range().1);
+        let keep: Vec<usize> = (0..self.p.len()).filter(|i| i % size == me).collect();
+        self.p.permute(&keep);
+        self.halo.n_own = self.p.len();
+        self.distributed = true;
+    }
+
+    /// Distributes the particles at the first call (see [`Cd::distribute`]), then (every step): migration with the
     /// impulses of the contacts (their warm start), load balance when needed, ghosts,
     /// contacts on the current positions with their gap terms, sorted by key. Collective.
     fn detect(&mut self, comm: &dyn Comm) -> Result<(), String> {
         let (me, size) = (comm.rank(), comm.size());
-        let first = !self.distributed;
-        if first {
-            self.rmax = comm.max_f64(self.p.radius_range().1);
-            let keep: Vec<usize> = (0..self.p.len()).filter(|i| i % size == me).collect();
-            self.p.permute(&keep);
-            self.halo.n_own = self.p.len();
-            self.distributed = true;
-        }
+        self.distribute(comm);
         let n_own = self.halo.n_own;
         self.p.truncate(n_own);
         // the impulses, carried by id to the particles' new owners
@@ -399,7 +407,7 @@ impl Cd {
                 work[c.a as usize] += 1;
             }
             self.imbalance = decomp::imbalance(work.iter().sum(), comm);
-            if first || self.imbalance > self.balance_threshold {
+            if self.balances == 0 || self.imbalance > self.balance_threshold {
                 let s: Vec<[f64; 3]> = self
                     .p
                     .x

@@ -149,6 +149,7 @@ pub fn run(
     let mut reports = Vec::new();
     let mut last_pressure: Option<f64> = None;
     let mut all_converged = true;
+    cd.distribute(comm);
     let mut good = cd.clone();
     let d_min = smallest_diameter(cd, comm);
     for (si, stage) in scene.stages.iter().enumerate() {

@@ -1,0 +1,270 @@
+//! Contact dynamics end to end (method = "cd"): the quick S1 compaction reproducible bit for
+//! bit on a fixed number of ranks and statistically the same on 1 and 2 ranks; a stacked
+//! lattice whose particles sit on domain boundaries and corners on 2 and 4 ranks; the sweep
+//! cap reported, never accepted; the triaxial stage with rigid particles.
+
+mod common;
+
+use common::{root, run_ok, same_bits_for, small, write_input};
+use granmpi::io::h5;
+
+/// Normal forces of the particle pairs of a state file (wall contacts left out).
+fn pair_forces(st: &h5::State) -> Vec<f64> {
+    let c = &st.contacts;
+    (0..c.i.len())
+        .filter(|&k| c.j[k] < u32::MAX as u64)
+        .map(|k| c.fnormal[k])
+        .filter(|&f| f > 0.0)
+        .collect()
+}
+
+/// (mean, its standard error, fraction below the mean, its standard error).
+fn moments(f: &[f64]) -> (f64, f64, f64, f64) {
+    let n = f.len() as f64;
+    let mean = f.iter().sum::<f64>() / n;
+    let var = f.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let below = f.iter().filter(|&&x| x < mean).count() as f64 / n;
+    (
+        mean,
+        (var / n).sqrt(),
+        below,
+        (below * (1.0 - below) / n).sqrt(),
+    )
+}
+
+#[test]
+fn quick_s1_is_the_same_bits_run_after_run_and_one_and_two_ranks_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = small(dir.path(), "s1", 400);
+    // 1 rank with 1 and 2 threads, 2 ranks with 1 and 2 threads: the same bits within each
+    // rank count (CD is serial within a rank: threads change nothing)
+    let one = same_bits_for(&input, &[(1, 1), (1, 2)], &["final.h5"]);
+    let input2 = write_input(
+        dir.path(),
+        "s1two.in",
+        &std::fs::read_to_string(&input).unwrap(),
+    );
+    let two = same_bits_for(&input2, &[(2, 1), (2, 2)], &["final.h5"]);
+    for log in [&one[0], &two[0]] {
+        assert!(log.contains("\"compaction\" converged after"), "{log}");
+        assert!(!log.contains("NOT CONVERGED"), "{log}");
+    }
+    assert!(two[0].contains("2 domains by recursive coordinate bisection"));
+    let a = h5::read_state(&dir.path().join("runs-s1/r1t1/final.h5")).unwrap();
+    let b = h5::read_state(&dir.path().join("runs-s1two/r2t1/final.h5")).unwrap();
+    assert_eq!(a.meta.method, "cd");
+    assert!(a.meta.converged && b.meta.converged);
+    // 1 and 2 ranks sweep in different orders (Jacobi between the ranks): different
+    // packings of the same statistics
+    let (fa, fb) = (pair_forces(&a), pair_forces(&b));
+    assert!(fa.len() > 300 && fb.len() > 300, "{} {}", fa.len(), fb.len());
+    let (ma, ea, ba, eba) = moments(&fa);
+    let (mb, eb, bb, ebb) = moments(&fb);
+    assert!(
+        (ma - mb).abs() < 3.0 * (ea * ea + eb * eb).sqrt(),
+        "mean force {ma:e} ± {ea:e} (1 rank) vs {mb:e} ± {eb:e} (2 ranks)"
+    );
+    assert!(
+        (ba - bb).abs() < 3.0 * (eba * eba + ebb * ebb).sqrt(),
+        "fraction below the mean {ba} ± {eba} vs {bb} ± {ebb}"
+    );
+    assert!(ba > 0.5 && bb > 0.5, "{ba} {bb}");
+    let fit = |st: h5::State, label: &str| {
+        let s = granmpi::analysis::Sample::from_state(st, std::path::Path::new("x.h5"), label)
+            .unwrap();
+        granmpi::analysis::analyze(s)
+            .summary
+            .forces
+            .beta
+            .expect("a beta fit")
+    };
+    let (ba, bb) = (fit(a.clone(), "one"), fit(b.clone(), "two"));
+    assert!(
+        (ba.rate - bb.rate).abs() < 3.0 * ba.error.hypot(bb.error),
+        "beta {} ± {} vs {} ± {}",
+        ba.rate,
+        ba.error,
+        bb.rate,
+        bb.error
+    );
+    // the same solid fraction and wall stress to the tolerances of the stage
+    assert!((a.meta.solid_fraction - b.meta.solid_fraction).abs() < 0.01);
+    // every step of the stage is in the table, every one converged
+    let table = std::fs::read_to_string(dir.path().join("runs-s1two/r2t1/cd-steps-1.csv")).unwrap();
+    let rows: Vec<&str> = table.lines().skip(1).collect();
+    assert_eq!(rows.len() as u64, b.meta.step);
+    assert!(rows.iter().all(|r| r.split(',').nth(3) == Some("1")));
+}
+
+/// A 3 × 3 × 3 stacked lattice of equal spheres touching each other and the side walls,
+/// resting on the floor under gravity, as a CSV packing with its run input.
+fn lattice(dir: &std::path::Path) -> std::path::PathBuf {
+    let r = 1e-3;
+    let mut csv = String::from("id,radius,density,x,y,z\n");
+    let mut id = 1;
+    for z in 0..3 {
+        for y in 0..3 {
+            for x in 0..3 {
+                let c = |i: usize| r + 2.0 * r * i as f64;
+                csv.push_str(&format!("{id},{r},2600.0,{},{},{}\n", c(x), c(y), c(z)));
+                id += 1;
+            }
+        }
+    }
+    std::fs::write(dir.join("lattice.csv"), csv).unwrap();
+    write_input(
+        dir,
+        "lattice.in",
+        r#"version = 1
+method = "cd"
+[particles]
+file = "lattice.csv"
+[material]
+mu = 0.4
+[effects]
+gravity = [0.0, 0.0, -9.81]
+[box]
+boundary = ["walls", "walls", "walls"]
+lo = [0.0, 0.0, 0.0]
+hi = [0.006, 0.006, 0.01]
+[walls]
+friction = 0.4
+[cd]
+dt = 1e-4
+tolerance = 1e-8
+max_sweeps = 20000
+[[stage]]
+kind = "run"
+steps = 20
+[output]
+log_every = 10
+"#,
+    )
+}
+
+#[test]
+fn a_lattice_on_domain_boundaries_and_corners_carries_its_weight_on_1_2_and_4_ranks() {
+    // 27 particles in layers of 9: the bisection puts at least ⌈27/2⌉ = 14 particles on the
+    // left of its first cut, so the cut lies at the middle layer, whose 9 particles sit on
+    // the boundary between the two domains (to rounding); on 4 ranks each half is cut again
+    // through its own middle layer, and the particles on both cuts sit on a domain edge,
+    // the centre one on the corner where the 4 domains meet
+    let dir = tempfile::tempdir().unwrap();
+    let input = lattice(dir.path());
+    let (r, rho, g) = (1e-3, 2600.0, 9.81);
+    let m = rho * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    for ranks in [1, 2, 4] {
+        let out = dir.path().join(format!("r{ranks}"));
+        let log = run_ok(ranks, 1, &input, &out);
+        assert!(log.contains("20 of 20 steps converged"), "{ranks} ranks: {log}");
+        let st = h5::read_state(&out.join("final.h5")).unwrap();
+        assert_eq!(st.particles.id.len(), 27);
+        // nothing moved, nothing overlaps
+        for k in 0..27 {
+            let id = st.particles.id[k] as usize - 1;
+            let c = [id % 3, (id / 3) % 3, id / 9].map(|i| r + 2.0 * r * i as f64);
+            for a in 0..3 {
+                assert!(
+                    (st.particles.position[k][a] - c[a]).abs() < 1e-12,
+                    "{ranks} ranks: particle {} moved to {:?}",
+                    id + 1,
+                    st.particles.position[k]
+                );
+            }
+        }
+        // each vertical contact carries the spheres above it: a floor contact 3 m g, the
+        // one above 2 m g, the top one m g; horizontal contacts carry nothing
+        let c = &st.contacts;
+        let mut floor = 0.0;
+        for k in 0..c.i.len() {
+            assert!(c.gap[k] > -1e-12, "{ranks} ranks: overlap {}", c.gap[k]);
+            let f = c.fnormal[k];
+            assert!(f.is_finite() && f >= 0.0);
+            let layer = (c.i[k] as usize - 1) / 9;
+            let vertical = c.normal[k][2].abs() > 0.5;
+            let expect = if !vertical {
+                0.0
+            } else if c.j[k] >= u32::MAX as u64 {
+                floor += f;
+                3.0 * m * g
+            } else {
+                (2 - layer) as f64 * m * g
+            };
+            assert!(
+                (f - expect).abs() < 1e-6 * 3.0 * m * g,
+                "{ranks} ranks: contact {}-{} carries {f:e}, expected {expect:e}",
+                c.i[k],
+                c.j[k]
+            );
+        }
+        assert!((floor - 27.0 * m * g).abs() < 1e-6 * 27.0 * m * g);
+    }
+}
+
+#[test]
+fn the_sweep_cap_is_reported_as_not_converged() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("inputs/quick/s1.in"))
+        .unwrap()
+        .replace("count = 800\n", "count = 100\n")
+        .replace("max_sweeps = 5000", "max_sweeps = 2")
+        .replace("max_steps = 20000", "max_steps = 200");
+    let input = write_input(dir.path(), "capped.in", &text);
+    let out = dir.path().join("out");
+    let log = run_ok(1, 1, &input, &out);
+    assert!(
+        log.contains("the solver did not converge in 2 sweeps"),
+        "{log}"
+    );
+    assert!(log.contains("NOT CONVERGED"), "{log}");
+    let st = h5::read_state(&out.join("final.h5")).unwrap();
+    assert!(!st.meta.converged);
+    let table = std::fs::read_to_string(out.join("cd-steps-1.csv")).unwrap();
+    assert!(
+        table
+            .lines()
+            .skip(1)
+            .any(|r| r.split(',').nth(3) == Some("0")),
+        "{table}"
+    );
+}
+
+#[test]
+fn a_cd_triaxial_stage_loads_the_axis_and_holds_the_sides() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = small(dir.path(), "s2", 300);
+    let text = std::fs::read_to_string(&input)
+        .unwrap()
+        .replace("strain = 0.05", "strain = 0.02")
+        .replace("log_every = 200", "log_every = 50");
+    let input = write_input(dir.path(), "s2.in", &text);
+    let logs = same_bits_for(&input, &[(2, 1), (2, 2)], &["stage-1.h5", "final.h5"]);
+    assert!(logs[0].contains("triaxial loading along z"), "{}", logs[0]);
+    let runs = dir.path().join("runs-s2");
+    let table = runs.join("r2t1/triaxial-2.csv");
+    assert_eq!(
+        std::fs::read(&table).unwrap(),
+        std::fs::read(runs.join("r2t2/triaxial-2.csv")).unwrap()
+    );
+    let text = std::fs::read_to_string(&table).unwrap();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert!(rows.len() > 5);
+    let last = rows.last().unwrap();
+    assert!(last[2] >= 0.02 && last[2] < 0.0205, "axial strain {}", last[2]);
+    // rigid walls under 100 Pa: the lateral stress is the pressure to the solver's
+    // tolerance; the axial stress grows with the strain
+    for row in &rows {
+        assert!(
+            (row[5] - 100.0).abs() < 5.0,
+            "lateral stress {} at strain {}",
+            row[5],
+            row[2]
+        );
+    }
+    assert!(last[4] > 110.0, "axial stress {}", last[4]);
+    assert!(last[7] > 0.05, "q/p {}", last[7]);
+}
