@@ -82,7 +82,12 @@ fn run(name: &str, text: &str, ranks: usize, dir: &Path) -> Outcome {
     let _ = std::fs::remove_dir_all(&out);
     let t = Instant::now();
     let o = Command::new(launcher())
-        .args(["-np", &ranks.to_string(), env!("CARGO_BIN_EXE_granmpi"), "--out"])
+        .args([
+            "-np",
+            &ranks.to_string(),
+            env!("CARGO_BIN_EXE_granmpi"),
+            "--out",
+        ])
         .arg(&out)
         .arg(&input)
         .output()

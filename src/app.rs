@@ -543,21 +543,7 @@ impl combos::WithLaws for Job<'_> {
         let total = t0.elapsed().as_secs_f64();
         match result {
             Ok(reports) => {
-                log.line("# time per stage of the protocol:");
-                for (k, r) in reports.iter().enumerate() {
-                    log.line(&format!(
-                        "#   {:>2} {:<24} {:>10} steps {:>10.2} s  {}",
-                        k + 1,
-                        r.name,
-                        r.steps,
-                        r.seconds,
-                        if r.converged {
-                            "converged"
-                        } else {
-                            "NOT CONVERGED"
-                        }
-                    ));
-                }
+                crate::protocol::log_stage_times(&mut log, &reports);
                 let rows = md.timers.rows();
                 let mut secs: Vec<f64> = rows.iter().map(|r| r.1).collect();
                 comm.max_f64s(&mut secs);

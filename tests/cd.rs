@@ -57,7 +57,12 @@ fn quick_s1_is_the_same_bits_run_after_run_and_one_and_two_ranks_agree() {
     // 1 and 2 ranks sweep in different orders (Jacobi between the ranks): different
     // packings of the same statistics
     let (fa, fb) = (pair_forces(&a), pair_forces(&b));
-    assert!(fa.len() > 300 && fb.len() > 300, "{} {}", fa.len(), fb.len());
+    assert!(
+        fa.len() > 300 && fb.len() > 300,
+        "{} {}",
+        fa.len(),
+        fb.len()
+    );
     let (ma, ea, ba, eba) = moments(&fa);
     let (mb, eb, bb, ebb) = moments(&fb);
     assert!(
@@ -70,8 +75,8 @@ fn quick_s1_is_the_same_bits_run_after_run_and_one_and_two_ranks_agree() {
     );
     assert!(ba > 0.5 && bb > 0.5, "{ba} {bb}");
     let fit = |st: h5::State, label: &str| {
-        let s = granmpi::analysis::Sample::from_state(st, std::path::Path::new("x.h5"), label)
-            .unwrap();
+        let s =
+            granmpi::analysis::Sample::from_state(st, std::path::Path::new("x.h5"), label).unwrap();
         granmpi::analysis::analyze(s)
             .summary
             .forces
@@ -156,7 +161,10 @@ fn a_lattice_on_domain_boundaries_and_corners_carries_its_weight_on_1_2_and_4_ra
     for ranks in [1, 2, 4] {
         let out = dir.path().join(format!("r{ranks}"));
         let log = run_ok(ranks, 1, &input, &out);
-        assert!(log.contains("20 of 20 steps converged"), "{ranks} ranks: {log}");
+        assert!(
+            log.contains("20 of 20 steps converged"),
+            "{ranks} ranks: {log}"
+        );
         let st = h5::read_state(&out.join("final.h5")).unwrap();
         assert_eq!(st.particles.id.len(), 27);
         // nothing moved, nothing overlaps
@@ -254,7 +262,11 @@ fn a_cd_triaxial_stage_loads_the_axis_and_holds_the_sides() {
         .collect();
     assert!(rows.len() > 5);
     let last = rows.last().unwrap();
-    assert!(last[2] >= 0.02 && last[2] < 0.0205, "axial strain {}", last[2]);
+    assert!(
+        last[2] >= 0.02 && last[2] < 0.0205,
+        "axial strain {}",
+        last[2]
+    );
     // rigid walls under 100 Pa: the lateral stress is the pressure to the solver's
     // tolerance; the axial stress grows with the strain
     for row in &rows {

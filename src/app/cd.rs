@@ -162,21 +162,7 @@ pub fn run(
     let total = t0.elapsed().as_secs_f64();
     match result {
         Ok(reports) => {
-            log.line("# time per stage of the protocol:");
-            for (k, r) in reports.iter().enumerate() {
-                log.line(&format!(
-                    "#   {:>2} {:<24} {:>10} steps {:>10.2} s  {}",
-                    k + 1,
-                    r.name,
-                    r.steps,
-                    r.seconds,
-                    if r.converged {
-                        "converged"
-                    } else {
-                        "NOT CONVERGED"
-                    }
-                ));
-            }
+            crate::protocol::log_stage_times(&mut log, &reports);
             let t = cd.timers;
             let mut secs = [
                 t.detect.as_secs_f64(),

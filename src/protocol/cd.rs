@@ -17,9 +17,12 @@
 use std::path::Path;
 use std::time::Instant;
 
-use super::{describe_for, Log, RunError, StageReport, Triaxial, WriteFn};
+use super::{
+    describe_for, finish_triaxial, next_step, unconverged_detail, walls_of_stage, write_on_root,
+    Log, Next, RunError, StageReport, Triaxial, WriteFn,
+};
 use crate::cd::step::{Cd, StepReport};
-use crate::config::{Scene, StageKind, WallMode};
+use crate::config::{Scene, StageKind};
 use crate::domain::Comm;
 use crate::md::Stats;
 
@@ -103,25 +106,6 @@ impl StepTable {
     }
 }
 
-/// Rank 0 writes a table; every rank learns whether it could (no rank runs on alone).
-fn write_on_root(
-    comm: &dyn Comm,
-    file: &Path,
-    write: impl FnOnce(&Path) -> Result<(), String>,
-) -> Result<(), RunError> {
-    let written = if comm.rank() == 0 {
-        write(file)
-    } else {
-        Ok(())
-    };
-    if comm.all_gather(&[written.is_err() as u64])[0][0] != 0 {
-        return Err(RunError::Io(written.err().unwrap_or_else(|| {
-            format!("{}: rank 0 could not write it", file.display())
-        })));
-    }
-    Ok(())
-}
-
 fn save(
     cd: &Cd,
     scene: &Scene,
@@ -154,36 +138,12 @@ pub fn run(
     let d_min = smallest_diameter(cd, comm);
     for (si, stage) in scene.stages.iter().enumerate() {
         let t0 = Instant::now();
-        let mut held = |walls: &WallMode, pressure: &Option<f64>| {
-            if let Some(p) = pressure {
-                last_pressure = Some(*p);
-            }
-            if *walls == WallMode::Servo {
-                last_pressure
-            } else {
-                None
-            }
-        };
-        let (target, equilibrium) = match &stage.kind {
-            StageKind::Compaction { pressure, .. } => {
-                last_pressure = Some(*pressure);
-                (Some(*pressure), true)
-            }
-            StageKind::Relaxation { walls, pressure } => (held(walls, pressure), true),
-            StageKind::Run {
-                walls, pressure, ..
-            } => (held(walls, pressure), false),
-            StageKind::Triaxial { pressure, .. } => {
-                if let Some(p) = pressure {
-                    last_pressure = Some(*p);
-                }
-                (last_pressure, false)
-            }
-            StageKind::Wet => return Err(RunError::Cd(
+        let Some((target, equilibrium)) = walls_of_stage(&stage.kind, &mut last_pressure) else {
+            return Err(RunError::Cd(
                 "a \"wet\" stage needs capillary cohesion, which contact dynamics does not have"
                     .into(),
                 None,
-            )),
+            ));
         };
         // triaxial: the two axial walls move inwards at a constant speed
         cd.walls.imposed = [None; 6];
@@ -219,18 +179,11 @@ pub fn run(
         let mut t_rate = Instant::now();
         let mut ci_rate = cd.timers.contact_iterations;
         loop {
-            let done = cd.step - start;
-            match &stage.kind {
-                StageKind::Run { steps, .. } if done >= *steps => break,
-                _ if equilibrium && done >= stage.max_steps => break,
-                StageKind::Triaxial { .. } if done >= stage.max_steps => {
+            match next_step(stage, equilibrium, cd.step - start, &triaxial, &cd.sbox) {
+                Next::Step => {}
+                Next::Stop => break,
+                Next::StopShort => {
                     converged = false;
-                    break;
-                }
-                _ => {}
-            }
-            if let Some(t) = &triaxial {
-                if t.axial_strain(&cd.sbox) >= t.strain {
                     break;
                 }
             }
@@ -328,24 +281,7 @@ pub fn run(
         )?;
         if let Some(mut t) = triaxial.take() {
             t.record(cd.step, cd.time, &cd.wall_stresses(), &cd.sbox);
-            let last = t.rows.last().copied().unwrap_or_default();
-            log.line(&format!(
-                "# stage {} \"{}\": axial strain {:.5}, volumetric strain {:.5}, axial stress {:.6e} Pa, lateral {:.6e} Pa, q {:.6e} Pa, q/p {:.4}; table triaxial-{}.csv",
-                si + 1,
-                stage.name,
-                last.axial_strain,
-                last.volumetric_strain,
-                last.axial_stress,
-                last.lateral_stress,
-                last.axial_stress - last.lateral_stress,
-                last.q_over_p(),
-                si + 1
-            ));
-            write_on_root(
-                comm,
-                &out_dir.join(format!("triaxial-{}.csv", si + 1)),
-                |f| t.write(f),
-            )?;
+            finish_triaxial(&t, si, &stage.name, log, comm, out_dir)?;
             cd.walls.imposed = [None; 6];
         }
         let steps = cd.step - start;
@@ -372,13 +308,7 @@ pub fn run(
                 stage.max_unbalanced,
                 ke_ratio(&stats, p_ref(&stats), cd.sbox.volume()),
                 stage.max_ke_ratio,
-                match &stage.kind {
-                    StageKind::Compaction { pressure, tolerance } =>
-                        format!(", wall stress error {:.3e} (max {:.1e})", cd.stress_error(*pressure), tolerance),
-                    StageKind::Triaxial { strain, .. } =>
-                        format!("; the axial strain {strain} was not reached"),
-                    _ => String::new(),
-                }
+                unconverged_detail(stage, |p| cd.stress_error(p))
             ));
         }
         let seconds = t0.elapsed().as_secs_f64();
@@ -414,11 +344,7 @@ pub fn run(
             stats,
         });
     }
-    let last = scene
-        .stages
-        .last()
-        .map(|s| s.name.clone())
-        .unwrap_or_default();
+    let last = super::last_stage_name(scene);
     save(
         cd,
         scene,

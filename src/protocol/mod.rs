@@ -339,32 +339,9 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     };
     for (si, stage) in scene.stages.iter().enumerate() {
         let t0 = Instant::now();
-        let mut held = |walls: &WallMode, pressure: &Option<f64>| {
-            if let Some(p) = pressure {
-                last_pressure = Some(*p);
-            }
-            if *walls == WallMode::Servo {
-                last_pressure
-            } else {
-                None
-            }
-        };
-        let (target, equilibrium) = match &stage.kind {
-            StageKind::Compaction { pressure, .. } => {
-                last_pressure = Some(*pressure);
-                (Some(*pressure), true)
-            }
-            StageKind::Relaxation { walls, pressure } => (held(walls, pressure), true),
-            StageKind::Run {
-                walls, pressure, ..
-            } => (held(walls, pressure), false),
-            StageKind::Triaxial { pressure, .. } => {
-                if let Some(p) = pressure {
-                    last_pressure = Some(*p);
-                }
-                (last_pressure, false)
-            }
-            StageKind::Wet => {
+        let (target, equilibrium) = match walls_of_stage(&stage.kind, &mut last_pressure) {
+            Some(x) => x,
+            None => {
                 log.line(&format!(
                     "# stage {} \"{}\": {}",
                     si + 1,
@@ -424,18 +401,11 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             wet,
         ));
         loop {
-            let done = md.step - start;
-            match &stage.kind {
-                StageKind::Run { steps, .. } if done >= *steps => break,
-                _ if equilibrium && done >= stage.max_steps => break,
-                StageKind::Triaxial { .. } if done >= stage.max_steps => {
+            match next_step(stage, equilibrium, md.step - start, &triaxial, &md.sbox) {
+                Next::Step => {}
+                Next::Stop => break,
+                Next::StopShort => {
                     converged = false;
-                    break;
-                }
-                _ => {}
-            }
-            if let Some(t) = &triaxial {
-                if t.axial_strain(&md.sbox) >= t.strain {
                     break;
                 }
             }
@@ -519,31 +489,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 &wall_stresses(&md.walls, &md.sbox),
                 &md.sbox,
             );
-            let last = t.rows.last().copied().unwrap_or_default();
-            log.line(&format!(
-                "# stage {} \"{}\": axial strain {:.5}, volumetric strain {:.5}, axial stress {:.6e} Pa, lateral {:.6e} Pa, q {:.6e} Pa, q/p {:.4}; table triaxial-{}.csv",
-                si + 1,
-                stage.name,
-                last.axial_strain,
-                last.volumetric_strain,
-                last.axial_stress,
-                last.lateral_stress,
-                last.axial_stress - last.lateral_stress,
-                last.q_over_p(),
-                si + 1
-            ));
-            // rank 0 writes; every rank learns whether it could (no rank runs on alone)
-            let file = out_dir.join(format!("triaxial-{}.csv", si + 1));
-            let written = if comm.rank() == 0 {
-                t.write(&file)
-            } else {
-                Ok(())
-            };
-            if comm.all_gather(&[written.is_err() as u64])[0][0] != 0 {
-                return Err(RunError::Io(written.err().unwrap_or_else(|| {
-                    format!("{}: rank 0 could not write it", file.display())
-                })));
-            }
+            finish_triaxial(&t, si, &stage.name, log, comm, out_dir)?;
         }
         if !converged {
             all_converged = false;
@@ -556,13 +502,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 stage.max_unbalanced,
                 stats.ke_ratio(),
                 stage.max_ke_ratio,
-                match &stage.kind {
-                    StageKind::Compaction { pressure, tolerance } =>
-                        format!(", wall stress error {:.3e} (max {:.1e})", md.walls.stress_error(&md.sbox, *pressure), tolerance),
-                    StageKind::Triaxial { strain, .. } =>
-                        format!("; the axial strain {strain} was not reached"),
-                    _ => String::new(),
-                }
+                unconverged_detail(stage, |p| md.walls.stress_error(&md.sbox, p))
             ));
         }
         let seconds = t0.elapsed().as_secs_f64();
@@ -600,11 +540,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             stats,
         });
     }
-    let last = scene
-        .stages
-        .last()
-        .map(|s| s.name.clone())
-        .unwrap_or_default();
+    let last = last_stage_name(scene);
     save(
         md,
         scene,
@@ -616,6 +552,168 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         mean_d,
     )?;
     Ok(reports)
+}
+
+/// The walls of a stepping stage: the pressure the moving walls hold (None: fixed) and
+/// whether the stage runs to equilibrium; `last` is the pressure of the stages before,
+/// updated. None for a "wet" stage (no steps).
+pub(crate) fn walls_of_stage(
+    kind: &StageKind,
+    last: &mut Option<f64>,
+) -> Option<(Option<f64>, bool)> {
+    let mut held = |walls: &WallMode, pressure: &Option<f64>| {
+        if let Some(p) = pressure {
+            *last = Some(*p);
+        }
+        if *walls == WallMode::Servo {
+            *last
+        } else {
+            None
+        }
+    };
+    Some(match kind {
+        StageKind::Compaction { pressure, .. } => {
+            *last = Some(*pressure);
+            (Some(*pressure), true)
+        }
+        StageKind::Relaxation { walls, pressure } => (held(walls, pressure), true),
+        StageKind::Run {
+            walls, pressure, ..
+        } => (held(walls, pressure), false),
+        StageKind::Triaxial { pressure, .. } => {
+            if let Some(p) = pressure {
+                *last = Some(*p);
+            }
+            (*last, false)
+        }
+        StageKind::Wet => return None,
+    })
+}
+
+/// What a stepping stage does before its next step.
+pub(crate) enum Next {
+    /// Take it.
+    Step,
+    /// The stage is over (its steps done, or an equilibrium stage at its cap: its criteria
+    /// say whether it converged).
+    Stop,
+    /// The stage stops short of its goal (a triaxial stage at its step cap).
+    StopShort,
+}
+
+pub(crate) fn next_step(
+    stage: &Stage,
+    equilibrium: bool,
+    done: u64,
+    triaxial: &Option<Triaxial>,
+    sbox: &crate::domain::SimBox,
+) -> Next {
+    match &stage.kind {
+        StageKind::Run { steps, .. } if done >= *steps => return Next::Stop,
+        _ if equilibrium && done >= stage.max_steps => return Next::Stop,
+        StageKind::Triaxial { .. } if done >= stage.max_steps => return Next::StopShort,
+        _ => {}
+    }
+    match triaxial {
+        Some(t) if t.axial_strain(sbox) >= t.strain => Next::Stop,
+        _ => Next::Step,
+    }
+}
+
+/// The end of a NOT CONVERGED line: how far a compaction's walls are from its pressure
+/// (`stress_error(p)`), or the strain a triaxial stage did not reach.
+pub(crate) fn unconverged_detail(stage: &Stage, stress_error: impl Fn(f64) -> f64) -> String {
+    match &stage.kind {
+        StageKind::Compaction {
+            pressure,
+            tolerance,
+        } => format!(
+            ", wall stress error {:.3e} (max {:.1e})",
+            stress_error(*pressure),
+            tolerance
+        ),
+        StageKind::Triaxial { strain, .. } => {
+            format!("; the axial strain {strain} was not reached")
+        }
+        _ => String::new(),
+    }
+}
+
+/// Logs the last row of a triaxial stage (stage index `si`) and writes its table
+/// `triaxial-<si+1>.csv` (rank 0; collective).
+pub(crate) fn finish_triaxial(
+    t: &Triaxial,
+    si: usize,
+    name: &str,
+    log: &mut Log,
+    comm: &dyn Comm,
+    out_dir: &Path,
+) -> Result<(), RunError> {
+    let last = t.rows.last().copied().unwrap_or_default();
+    log.line(&format!(
+        "# stage {} \"{}\": axial strain {:.5}, volumetric strain {:.5}, axial stress {:.6e} Pa, lateral {:.6e} Pa, q {:.6e} Pa, q/p {:.4}; table triaxial-{}.csv",
+        si + 1,
+        name,
+        last.axial_strain,
+        last.volumetric_strain,
+        last.axial_stress,
+        last.lateral_stress,
+        last.axial_stress - last.lateral_stress,
+        last.q_over_p(),
+        si + 1
+    ));
+    write_on_root(
+        comm,
+        &out_dir.join(format!("triaxial-{}.csv", si + 1)),
+        |f| t.write(f),
+    )
+}
+
+/// The name of the scene's last stage (the stage the final state belongs to).
+pub(crate) fn last_stage_name(scene: &Scene) -> String {
+    scene
+        .stages
+        .last()
+        .map(|s| s.name.clone())
+        .unwrap_or_default()
+}
+
+/// The closing table of a run: steps, seconds and outcome of each stage.
+pub fn log_stage_times(log: &mut Log, reports: &[StageReport]) {
+    log.line("# time per stage of the protocol:");
+    for (k, r) in reports.iter().enumerate() {
+        log.line(&format!(
+            "#   {:>2} {:<24} {:>10} steps {:>10.2} s  {}",
+            k + 1,
+            r.name,
+            r.steps,
+            r.seconds,
+            if r.converged {
+                "converged"
+            } else {
+                "NOT CONVERGED"
+            }
+        ));
+    }
+}
+
+/// Rank 0 writes a file; every rank learns whether it could (no rank runs on alone).
+pub(crate) fn write_on_root(
+    comm: &dyn Comm,
+    file: &Path,
+    write: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), RunError> {
+    let written = if comm.rank() == 0 {
+        write(file)
+    } else {
+        Ok(())
+    };
+    if comm.all_gather(&[written.is_err() as u64])[0][0] != 0 {
+        return Err(RunError::Io(written.err().unwrap_or_else(|| {
+            format!("{}: rank 0 could not write it", file.display())
+        })));
+    }
+    Ok(())
 }
 
 fn wall_stresses(walls: &Walls, sbox: &crate::domain::SimBox) -> [f64; 6] {
