@@ -3,7 +3,10 @@
 //! each value of a knob, whole-process wall time against the measures of accuracy:
 //! - the solver tolerance, 1e-2 … 1e-6 (one rank);
 //! - the time step (one rank, tolerance 1e-4);
+//! - the share of an existing overlap pushed out per step, `push_out` (one rank);
 //! - the halo exchange interval `exchange_every` of the distributed solve (two ranks).
+//!
+//! `CD_ACCURACY_ONLY=tolerance,dt,push_out,exchange` runs some of the groups only.
 //!
 //! Measures: steps to static, sweeps per step, steps that hit the sweep cap, the largest
 //! interpenetration over the run, the static force balance of the final state (mean |net
@@ -170,11 +173,18 @@ fn main() {
     let work = out.join("runs");
     std::fs::create_dir_all(&work).unwrap();
     let mut md = String::new();
+    let only = std::env::var("CD_ACCURACY_ONLY").unwrap_or_default();
+    let want = |g: &str| only.is_empty() || only.split(',').any(|x| x.trim() == g);
 
     md.push_str("### Solver tolerance (1 rank)\n\n");
     md.push_str(&head("tolerance"));
     let mut tol_rows = Vec::new();
-    for tol in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {
+    let tols: &[f64] = if want("tolerance") {
+        &[1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
+    } else {
+        &[]
+    };
+    for &tol in tols {
         let text = base.replace("tolerance = 1e-4 ", &format!("tolerance = {tol:e} "));
         assert!(text.contains(&format!("tolerance = {tol:e}")));
         let o = run(&format!("tol{tol:e}"), &text, 1, &work);
@@ -187,7 +197,7 @@ fn main() {
 
     md.push_str("\n### Time step (1 rank, tolerance 1e-4)\n\n");
     md.push_str(&head("dt (s)"));
-    for dt in [1e-4, 2e-4, 4e-4] {
+    for dt in [1e-4, 2e-4, 4e-4].into_iter().filter(|_| want("dt")) {
         let text = base.replace("dt = 2.0e-4 ", &format!("dt = {dt:e} "));
         let o = run(&format!("dt{dt:e}"), &text, 1, &work);
         let r = row(&format!("{dt:.0e}"), &o);
@@ -196,9 +206,23 @@ fn main() {
         md.push('\n');
     }
 
+    md.push_str("\n### Overlaps pushed out per step (1 rank, tolerance 1e-4)\n\n");
+    md.push_str(&head("push_out"));
+    for c in [0.0, 0.1, 1.0].into_iter().filter(|_| want("push_out")) {
+        let text = base.replace(
+            "max_sweeps = 5000",
+            &format!("max_sweeps = 5000\npush_out = {c:?}"),
+        );
+        let o = run(&format!("push{c}"), &text, 1, &work);
+        let r = row(&format!("{c}"), &o);
+        println!("{r}");
+        md.push_str(&r);
+        md.push('\n');
+    }
+
     md.push_str("\n### Halo exchange interval (2 ranks, tolerance 1e-4)\n\n");
     md.push_str(&head("exchange_every"));
-    for k in [1, 2, 5, 10] {
+    for k in [1, 2, 5, 10].into_iter().filter(|_| want("exchange")) {
         let text = base.replace(
             "max_sweeps = 5000",
             &format!("max_sweeps = 5000\nexchange_every = {k}"),
@@ -212,6 +236,10 @@ fn main() {
     std::fs::write(out.join("cd.md"), &md).unwrap();
 
     // figures: what the tolerance costs, and what it buys
+    if tol_rows.is_empty() {
+        println!("wrote {} (no tolerance rows: no figures)", out.join("cd.md").display());
+        return;
+    }
     let pts = |f: &dyn Fn(&Outcome) -> f64| -> Vec<(f64, f64, f64)> {
         tol_rows.iter().map(|(t, o)| (*t, f(o), 0.0)).collect()
     };

@@ -31,6 +31,8 @@ what = {
 }
 
 paper_n = {s: ("20,000" if method[s] == "CD" else "8,000") for s in samples}
+# why an input does not exist yet
+unlanded = {"s3": "polyhedra have not landed"}
 
 
 def load(name):
@@ -97,12 +99,24 @@ def spans(b):
 
 
 exists = {s: os.path.exists(os.path.join(inputs, s + ".in")) for s in samples}
+ran = {s: os.path.exists(os.path.join(root, s, "final.h5")) for s in samples}
 data = {s: sample(s) for s in samples if exists[s]}
 try:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, check=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    if dirty:
+        commit += " with uncommitted changes"
 except Exception:
     commit = "unknown"
+
+
+def not_run_note(s):
+    if method[s] == "CD":
+        return "scripts/reproduce runs it; paper size takes hours on 2 cores"
+    return "scripts/reproduce runs it"
+
 
 out = []
 w = out.append
@@ -118,10 +132,16 @@ w("|---|---|---|---|---|---|---|---|---|---|---|---|")
 for s in samples:
     if not exists[s]:
         w(f"| {s.upper()} | {method[s]} | {what[s]} | ({paper_n[s]}) | **missing**: `{inputs}/{s}.in` does not exist yet "
-          f"({'contact dynamics' if method[s] == 'CD' else 'its method'} has not landed) | | | | | | | |")
+          f"({unlanded.get(s, 'its method has not landed')}) | | | | | | | |")
         continue
     d = data[s]
     t = times(s)
+    if not ran[s]:
+        failed = os.path.exists(os.path.join(root, s, "stdout.txt"))
+        status = (f"**failed or interrupted**: no `{root}/{s}/final.h5` (see its stdout.txt)" if failed
+                  else f"not run ({not_run_note(s)})")
+        w(f"| {s.upper()} | {method[s]} | {what[s]} | ({paper_n[s]}) | {status} | | | | | | | |")
+        continue
     if d is None:
         w(f"| {s.upper()} | {method[s]} | {what[s]} | ({paper_n[s]}) | not analysed | | | | | | | |")
         continue
@@ -137,8 +157,21 @@ w("")
 
 
 def missing(*names):
-    m = [n.upper() for n in names if not exists[n]]
-    return f"**{' and '.join(m)} missing** (contact dynamics has not landed): " if m else ""
+    """What keeps samples `names` out of a section: their input does not exist yet (with
+    why), or they have not been run (or not analysed); "" when all are there."""
+    parts = []
+    m = [n for n in names if not exists[n]]
+    if m:
+        why = "; ".join(dict.fromkeys(unlanded.get(n, "its method has not landed") for n in m))
+        parts.append(f"**{' and '.join(n.upper() for n in m)} missing** ({why})")
+    r = [n for n in names if exists[n] and not ran[n]]
+    if r:
+        notes = "; ".join(dict.fromkeys(not_run_note(n) for n in r))
+        parts.append(f"**{' and '.join(n.upper() for n in r)} not run** ({notes})")
+    a = [n for n in names if exists[n] and ran[n] and not data.get(n)]
+    if a:
+        parts.append(f"**{' and '.join(n.upper() for n in a)} not analysed**")
+    return ", ".join(parts) + ": " if parts else ""
 
 
 # Against the paper, in one table: the paper's figure, ours, and whether ours falls within the
@@ -152,7 +185,7 @@ def row(figure, quantity, paper, ours, ok, tol):
     w(f"| {figure} | {quantity} | {paper} | {ours} | {'yes' if ok else '**no**'} ({tol}) |")
 
 
-for s in ["s4", "s5"]:
+for s in ["s1", "s4", "s5"]:
     d = data.get(s)
     if d and d["forces"]["beta"]:
         b = d["forces"]["beta"]["rate"]
@@ -161,6 +194,21 @@ for s in ["s4", "s5"]:
         row("2", f"{s.upper()}: forces below the mean", "> 60%", f"{100 * f:.1f}%", f > 0.6, "> 60%")
         p0 = d["forces"]["pdf_at_zero"]
         row("2", f"{s.upper()}: pdf at zero force", "finite, > 0", f"{p0:.2f}", p0 > 0, "> 0")
+# Fig. 3: what changes from S1 (isotropic) to S2 (triaxial)
+if data.get("s1") and data.get("s2"):
+    f1, f2 = data["s1"]["forces"], data["s2"]["forces"]
+    if f1["beta"] and f2["beta"]:
+        db = f2["beta"]["rate"] - f1["beta"]["rate"]
+        row("3", "β nearly unchanged S1→S2", "nearly unchanged",
+            f"{f1['beta']['rate']:.2f} → {f2['beta']['rate']:.2f} (Δβ = {db:+.2f})",
+            abs(db) <= 0.2, "|Δβ| ≤ 0.2")
+    row("3", "the peak near the mean disappears in S2", "no peak near <fn>",
+        f"S2's pdf largest at {f2['peak']:.2f} <fn> (S1: {f1['peak']:.2f})",
+        f2["peak"] < 0.5, "peak below 0.5 <fn>")
+    a1, a2 = data["s1"]["anisotropy"], data["s2"]["anisotropy"]
+    row("3", "anisotropy grows S1→S2 (a_c, a_n)", "stronger in S2",
+        f"a_c {a1['a_c']:.3f} → {a2['a_c']:.3f}, a_n {a1['a_n']:.3f} → {a2['a_n']:.3f}",
+        a2["a_c"] > a1["a_c"] and a2["a_n"] > a1["a_n"], "both larger in S2")
 if data.get("s6"):
     c = data["s6"]["coordination"]
     row("S6", "bond coordination z", "≈ 6.1", f"{c['z']:.2f}", abs(c["z"] - 6.1) <= 0.6, "± 10%")
@@ -199,27 +247,100 @@ for s in ["s1", "s4", "s5"]:
                     f"{100 * f['below_mean_fraction']:.1f}% | {f['pdf_at_zero']:.3f} ± {f['pdf_at_zero_error']:.3f} | "
                     f"{num3(f['peak'])} | {num3(f['max'])} |")
 if rows:
-    w(missing("s1") + "S4 alone for now.")
+    have1, have4 = bool(data.get("s1")), bool(data.get("s4"))
+    if have1 and have4:
+        w("S1 (contact dynamics, rigid spheres) against S4 (molecular dynamics, soft spheres):")
+    elif have4:
+        w(missing("s1") + "S4 alone for now.")
+    elif have1:
+        w(missing("s4") + "S1 alone for now.")
+    else:
+        w(missing("s1", "s4") + "neither S1 nor S4; S5 alone.")
     w("\n| sample | β | below the mean | P(0) | pdf largest at | largest fn/<fn> |\n|---|---|---|---|---|---|")
     out.extend(rows)
-    w("\n(S5, the same protocol as S4 at 100 Pa, is shown for comparison.)\n")
-    for s in ["s1-s4", "s4"]:
+    if data.get("s5"):
+        w("\n(S5, the same protocol as S4 at 100 Pa, is shown for comparison.)\n")
+    else:
+        w("")
+    for s in ["s1-s4", "s4", "s1"]:
         p = fig(s, "force_pdf", "fig2_force_pdf") if load(s) else None
         q = fig(s, "force_pdf_log", "fig2_force_pdf_log") if load(s) else None
         if p:
             w(f"![pdf of fn/<fn>]({p}) ![log-linear]({q})\n")
             break
+else:
+    w(missing("s1", "s4", "s5") + "nothing to show yet.\n")
 w("## Fig. 3: S1 vs S2 (anisotropy)\n")
 w("Paper: anisotropy strengthens strong and weak forces; β nearly unchanged; the peak near the "
   "mean disappears and weak forces become nearly uniform.\n")
-w(missing("s1", "s2") + "nothing to compare yet. The analysis computes the fabric and force "
-  "anisotropies (a_c, a_n, a_t) and the mean force by direction for any file.\n")
+
+
+def triaxial_last(s):
+    """The last row of the run's triaxial table (the first triaxial-<k>.csv found), or None."""
+    d = os.path.join(root, s)
+    tables = sorted(n for n in os.listdir(d) if n.startswith("triaxial-") and n.endswith(".csv")) \
+        if os.path.isdir(d) else []
+    for n in tables:
+        with open(os.path.join(d, n)) as f:
+            rs = list(csv.DictReader(f))
+        if rs:
+            return n, {k: float(v) for k, v in rs[-1].items()}
+    return None
+
+
+if data.get("s1") and data.get("s2"):
+    d1, d2 = data["s1"], data["s2"]
+
+    def cmp(quantity, fmt):
+        w(f"| {quantity} | {fmt(d1)} | {fmt(d2)} |")
+
+    def weak(d):
+        p = d["forces"]["weak_power"]
+        return "–" if not p else (f"{p['exponent']:.3f} ± {p['error']:.3f} "
+                                  f"({'decreasing' if p['decreasing'] else 'not decreasing'})")
+
+    w("| quantity | S1 (isotropic) | S2 (triaxial) |\n|---|---|---|")
+    cmp("stage, converged", lambda d: f"{d['stage']}, {'yes' if d['converged'] else 'no'}")
+    cmp("β (fn ≥ <fn>)", lambda d: fit(d["forces"]["beta"]))
+    cmp("forces below the mean", lambda d: f"{100 * d['forces']['below_mean_fraction']:.1f}%")
+    cmp("P(0)", lambda d: f"{d['forces']['pdf_at_zero']:.3f} ± {d['forces']['pdf_at_zero_error']:.3f}")
+    cmp("pdf largest at (fn/<fn>)", lambda d: num3(d["forces"]["peak"]))
+    cmp("largest fn/<fn>", lambda d: num3(d["forces"]["max"]))
+    cmp("weak forces P ∝ (fn/<fn>)^(−a) on [0.01, 1]: a", weak)
+    cmp("fabric anisotropy a_c", lambda d: num3(d["anisotropy"]["a_c"]))
+    cmp("normal-force anisotropy a_n", lambda d: num3(d["anisotropy"]["a_n"]))
+    cmp("tangential-force anisotropy a_t", lambda d: num3(d["anisotropy"]["a_t"]))
+    cmp("q/p estimated, (6/5)(a_c + a_n + a_t)", lambda d: num3(d["anisotropy"]["q_over_p_estimate"]))
+    cmp("q/p measured, Σ V_i σ_i / V", lambda d: num3(d["stress"]["q_over_p"]))
+    cmp("coordination z", lambda d: f"{d['coordination']['z']:.3f}")
+    cmp("solid fraction ν", lambda d: f"{d['solid_fraction']:.4f}")
+    cmp("p (Pa)", lambda d: f"{d['stress']['particle_sum_pressure']:.2f}")
+    w("\n(q = σ₁ − σ₃ and p = tr σ / 3 of the particle stresses summed over the box; the "
+      "estimate is the stress–force–fabric relation of the analysis, `granmpi analyze`.)\n")
+    tx = triaxial_last("s2")
+    if tx:
+        name, r = tx
+        w(f"S2's triaxial stage at its end (`{root}/s2/{name}`, last row): axial strain "
+          f"{r['axial_strain']:.4f}, volumetric strain {r['volumetric_strain']:.4f} "
+          f"((V0 − V)/V0, contraction positive), q/p = {r['q_over_p']:.3f} from the walls "
+          f"(axial {r['axial_stress']:.2f} Pa, lateral {r['lateral_stress']:.2f} Pa).\n")
+    else:
+        w(f"(No triaxial table in `{root}/s2/`.)\n")
+    p = fig("s1-s2", "force_pdf", "fig3_force_pdf") if load("s1-s2") else None
+    q = fig("s1-s2", "force_pdf_log", "fig3_force_pdf_log") if load("s1-s2") else None
+    if p:
+        w(f"![S1 vs S2, pdf of fn/<fn>]({p}) ![log-linear]({q})\n")
+    w(f"The mean force by direction is in each sample's analysis "
+      f"(`{root}/analysis/s1/report.md`, `s2/report.md`).\n")
+else:
+    w(missing("s1", "s2") + "nothing to compare yet. The analysis computes the fabric and force "
+      "anisotropies (a_c, a_n, a_t) and the mean force by direction for any file.\n")
 w("## Fig. 4: S3 (polyhedra), log-linear and log-log\n")
 w("Paper: exponential tail with β ≈ 0.97; a decreasing power law for weak forces.\n")
 w(missing("s3") + "the weak-force power-law fit is reported for every file; for the sphere "
   "samples:\n")
 w("| sample | weak forces P ∝ (fn/<fn>)^(−a) on [0.01, 1] |\n|---|---|")
-for s in ["s4", "s5", "s6", "s7"]:
+for s in ["s1", "s2", "s4", "s5", "s6", "s7"]:
     if s in data and data[s] and data[s]["forces"]["weak_power"]:
         p = data[s]["forces"]["weak_power"]
         w(f"| {s.upper()} | a = {p['exponent']:.3f} ± {p['error']:.3f} "
@@ -298,6 +419,6 @@ if p:
 w("## The analyses\n")
 w(f"Each sample's full report (every table, every figure in SVG and PNG) is in "
   f"`{root}/analysis/<sample>/report.md` after a run of the script; the overlays in "
-  f"`{root}/analysis/s1-s4`, `s7-s5`, `s6-s7` when both samples exist.\n")
+  f"`{root}/analysis/s1-s4`, `s1-s2`, `s7-s5`, `s6-s7` when both samples exist.\n")
 with open(report, "w") as f:
     f.write("\n".join(out) + "\n")

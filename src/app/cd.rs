@@ -24,6 +24,7 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> (Cd, f64) {
         dt: s.dt,
         theta: s.theta,
         alert: s.alert.unwrap_or(2e-3 * rmin),
+        push_out: s.push_out,
         mu: if scene.friction {
             scene.material.mu
         } else {
@@ -70,8 +71,8 @@ fn print_check(scene: &Scene, cd: &Cd, wall_mass: f64) {
     println!("friction         mu {} (walls {})", pr.mu, pr.mu_wall);
     println!("dt, theta        {:.6e} s, {}", pr.dt, pr.theta);
     println!(
-        "alert distance   {:.4e} m (+ 2 v_max dt each step)",
-        pr.alert
+        "alert distance   {:.4e} m (+ 2 v_max dt each step); overlaps pushed out at {} per step",
+        pr.alert, pr.push_out
     );
     println!(
         "solver           {:?} <= {:.1e}, at most {} sweeps, checked every {}, halo exchange every {} sweep(s)",

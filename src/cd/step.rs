@@ -1,6 +1,6 @@
 //! Moreau–Jean time stepping of rigid spheres (physics.md §2) in a box: periodic axes, or
-//! frictional walls at the box faces, fixed or stress-controlled. One rank; the stages and
-//! the distributed sweep come next.
+//! frictional walls at the box faces, fixed, stress-controlled or moving at an imposed
+//! speed; distributed over the ranks (docs/parallel.md).
 //!
 //! **Stress-controlled walls** are rigid bodies that move along their normal only, with a
 //! mass M and the external force `−p A` (A the wall's current area): they take part in the
@@ -14,9 +14,13 @@
 //!    sphere pair and sphere–wall pair whose gap is below the alert distance plus what two
 //!    spheres can close in one step at the largest speed (`2 v_max dt`) is a contact;
 //! 3. Signorini on the anticipated gap: a contact may close within the step but not
-//!    overlap more at its end, `max(g, 0) + dt (θ u_n⁺ + (1 − θ) u_n⁻) ≥ 0`, i.e. the local
-//!    problem's normal bias is `(max(g, 0) + dt (1 − θ) u_n⁻) / (θ dt)` (an overlap already
-//!    there is not pushed out, so no energy is injected). With θ = 1 (the default) an
+//!    overlap more at its end, `g⁺ + dt (θ u_n⁺ + (1 − θ) u_n⁻) ≥ 0` with
+//!    `g⁺ = max(g, 0) + c min(g, 0)`, i.e. the local problem's normal bias is
+//!    `(g⁺ + dt (1 − θ) u_n⁻) / (θ dt)`. `c` is `Params::push_out`: with c = 0 (the
+//!    default) an overlap already there is not pushed out, so no energy is injected, and
+//!    overlaps left by inexact solves stay; with c = 1 an overlap is removed within the
+//!    next step (the anticipated gap of LMGC90's Moreau–Jean), at the price of a separation
+//!    velocity `c |g| / dt`. With θ = 1 (the default) an
 //!    impact ends with `u_n⁺ = 0`, a perfectly inelastic collision; with θ < 1 the bias
 //!    asks for a rebound of `(1 − θ)/θ` of the impact velocity, the price of not
 //!    penetrating with the θ-averaged positions;
@@ -45,6 +49,8 @@ pub struct Params {
     pub theta: f64,
     /// Alert distance: pairs with a smaller gap are contacts, m.
     pub alert: f64,
+    /// Share of an existing overlap removed per step, in [0, 1].
+    pub push_out: f64,
     /// Friction between particles.
     pub mu: f64,
     /// Friction with the walls.
@@ -85,8 +91,8 @@ pub struct StepReport {
     pub active_pairs: u64,
     /// Largest overlap at the end of the step, m.
     pub max_overlap: f64,
-    /// Mean |net force| on a particle over the step, `m |v⁺ − v⁻| / dt` less gravity's
-    /// share (zero for a particle at rest), over the mean |contact force|.
+    /// Mean |net force| on a particle over the step, `m |v⁺ − v⁻| / dt` (contact forces and
+    /// gravity together: zero for a particle at rest), over the mean |contact force|.
     pub unbalanced: f64,
 }
 
@@ -157,6 +163,8 @@ pub struct Cd {
     pub imbalance: f64,
     /// Load balances done.
     pub balances: u64,
+    /// The imbalance the last balance reached.
+    balanced_at: f64,
     /// The last step's report.
     pub last: StepReport,
     /// Timers.
@@ -286,6 +294,7 @@ impl Cd {
             balance_threshold: 1.1,
             imbalance: 1.0,
             balances: 0,
+            balanced_at: 1.0,
             last: StepReport::default(),
             timers: CdTimers::default(),
             distributed: false,
@@ -407,7 +416,12 @@ impl Cd {
                 work[c.a as usize] += 1;
             }
             self.imbalance = decomp::imbalance(work.iter().sum(), comm);
-            if self.balances == 0 || self.imbalance > self.balance_threshold {
+            // (and only when it has grown 2% beyond what the last balance reached: an
+            // imbalance the bisection cannot beat does not re-balance every step)
+            if self.balances == 0
+                || (self.imbalance > self.balance_threshold
+                    && self.imbalance > 1.02 * self.balanced_at)
+            {
                 let s: Vec<[f64; 3]> = self
                     .p
                     .x
@@ -417,6 +431,18 @@ impl Cd {
                 self.decomp =
                     Decomp::bisect(&s, &work, size, self.sbox.periodic, &self.sbox.len(), comm);
                 self.balances += 1;
+                let mut per = vec![0u64; size];
+                for (i, si) in s.iter().enumerate() {
+                    per[self.decomp.owner(si)] += work[i];
+                }
+                comm.sum_u64(&mut per);
+                let tot: u64 = per.iter().sum();
+                let mx = per.iter().copied().max().unwrap_or(0);
+                self.balanced_at = if tot == 0 {
+                    1.0
+                } else {
+                    mx as f64 * size as f64 / tot as f64
+                };
             }
             let dest: Vec<usize> = self
                 .p
@@ -472,7 +498,10 @@ impl Cd {
         self.grid.bin(&y);
         neighbor::build_pairs(&self.grid, p, &g, &self.sbox, alert, n_own, &mut self.pairs);
         neighbor::build_walls(p, n_own, &self.sbox, alert, &mut self.wall_list);
-        let bias = |gap: f64, un: f64| (gap.max(0.0) + dt * (1.0 - theta) * un) / (theta * dt);
+        let c = self.params.push_out;
+        let bias = |gap: f64, un: f64| {
+            (gap.max(0.0) + c * gap.min(0.0) + dt * (1.0 - theta) * un) / (theta * dt)
+        };
         let mut found: Vec<((u64, u64), Contact)> = Vec::new();
         for k in 0..self.pairs.a.len() {
             let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
@@ -561,7 +590,7 @@ impl Cd {
         self.timers.detect += t.elapsed();
         let t = Instant::now();
         let n_own = self.n_own();
-        let v_old = self.p.v[..n_own].to_vec();
+        let v_old = self.p.v.clone();
         let g = self.params.gravity;
         let mut vel = Velocities {
             v: self.p.v.iter().map(|v| v + g * dt).collect(),
@@ -606,11 +635,11 @@ impl Cd {
                 self.step
             ));
         }
-        // net forces: m (v⁺ − v⁻) / dt − m g, and contact forces |r| / dt
+        // net forces m (v⁺ − v⁻) / dt (contacts and gravity together: zero at rest), and
+        // contact forces |r| / dt
         let mut sums = [0.0; 8];
         for i in 0..n_own {
-            let m = self.p.mass[i];
-            sums[0] += (m * ((vel.v[i] - v_old[i]) / dt - g)).norm();
+            sums[0] += self.p.mass[i] * (vel.v[i] - v_old[i]).norm() / dt;
         }
         for (c, r) in self.contacts.iter().zip(&self.r) {
             if r[0] > 0.0 {
@@ -632,12 +661,18 @@ impl Cd {
         let mut all = [sums.to_vec(), force.to_vec()].concat();
         global_sums(&mut all, comm);
         self.walls.force.copy_from_slice(&all[8..14]);
-        for i in 0..n_own {
+        // every copy moves (the solve ended with an exchange, so a ghost has its owner's
+        // velocities and moves by the same bits): the gaps of this rank's contacts are then
+        // those of the end of the step; owned particles are wrapped into the box, ghosts keep
+        // their image
+        for i in 0..self.p.len() {
             self.p.x[i] += (vel.v[i] * theta + v_old[i] * (1.0 - theta)) * dt;
-            self.p.x[i] = self.sbox.wrap(&self.p.x[i]);
+            if i < n_own {
+                self.p.x[i] = self.sbox.wrap(&self.p.x[i]);
+            }
         }
         for w in 0..6 {
-            let d = vel.wall[w] * dt;
+            let d = (vel.wall[w] * theta + self.walls.vel[w] * (1.0 - theta)) * dt;
             if w % 2 == 0 {
                 self.sbox.lo[w / 2] -= d;
             } else {
@@ -769,6 +804,7 @@ mod tests {
             dt,
             theta: 1.0,
             alert: 1e-5,
+            push_out: 0.0,
             mu: 0.4,
             mu_wall: 0.4,
             gravity: V3::new(0.0, 0.0, -9.81),
@@ -812,6 +848,8 @@ mod tests {
         for _ in 0..50 {
             let rep = cd.step(&crate::domain::Serial).unwrap();
             assert!(rep.solve.converged, "{rep:?}");
+            // at rest under gravity: no net force (the contacts carry the weight)
+            assert!(rep.unbalanced < 1e-6, "{rep:?}");
         }
         let f = cd.normal_forces();
         // the contact under sphere k carries the n − k spheres above it (k = 0: the floor)

@@ -27,6 +27,8 @@ pub struct CdSettings {
     pub theta: f64,
     /// Alert distance, m (None: 1e-3 of the smallest diameter).
     pub alert: Option<f64>,
+    /// Share of an existing overlap removed per step, in [0, 1].
+    pub push_out: f64,
     /// Solver settings (tolerance, criterion, sweep cap, check and exchange intervals).
     pub solver: crate::cd::nlgs::Settings,
     /// Mass of a stress-controlled wall, kg (None: the particles' total mass).
@@ -344,8 +346,8 @@ fn required_hint(key: &str) -> String {
         "material" => "a [material] table with `kn`, `mu` and `restitution` or `gamma_n`".into(),
         "kn" => "the normal stiffness kn, N/m; allowed: a number > 0".into(),
         "mu" => "the friction coefficient; allowed: a number >= 0".into(),
-        "stage" => "at least one [[stage]] table; allowed kinds: \"compaction\", \"relaxation\", \"run\"".into(),
-        "kind" => "the stage kind; allowed: \"compaction\", \"relaxation\", \"run\", \"wet\"".into(),
+        "stage" => "at least one [[stage]] table; allowed kinds: \"compaction\", \"relaxation\", \"run\", \"triaxial\", \"wet\"".into(),
+        "kind" => "the stage kind; allowed: \"compaction\", \"relaxation\", \"run\", \"triaxial\", \"wet\"".into(),
         _ => "see docs/input.md".into(),
     }
 }
@@ -984,6 +986,13 @@ fn cd_settings(c: &Checker, method: Method, inp: &Input) -> Result<Option<CdSett
         Some(a) => Some(c.non_negative("cd.alert", a)?),
         None => None,
     };
+    let push_out = t.push_out.unwrap_or(0.0);
+    if !(0.0..=1.0).contains(&push_out) {
+        return Err(c.err(
+            "cd.push_out",
+            format!("must be in [0, 1] (the share of an overlap removed per step), got {push_out}"),
+        ));
+    }
     let tolerance = t.tolerance.unwrap_or(1e-4);
     if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 1.0) {
         return Err(c.err(
@@ -1027,6 +1036,7 @@ fn cd_settings(c: &Checker, method: Method, inp: &Input) -> Result<Option<CdSett
         dt,
         theta,
         alert,
+        push_out,
         solver,
         wall_mass,
     }))

@@ -14,7 +14,7 @@ pub struct Input {
     /// Free text, echoed in the log and the output files.
     #[serde(default)]
     pub title: String,
-    /// The method: `"md"` (molecular dynamics). `"cd"` comes later.
+    /// The method: `"md"` (molecular dynamics) or `"cd"` (contact dynamics).
     pub method: String,
     /// The particles: generated or read from a file.
     pub particles: ParticlesIn,
@@ -233,6 +233,8 @@ pub struct CdIn {
     pub theta: Option<f64>,
     /// Alert distance, m (default 1e-3 of the smallest diameter).
     pub alert: Option<f64>,
+    /// Share of an existing overlap removed per step, in [0, 1] (default 0).
+    pub push_out: Option<f64>,
     /// Tolerance of the convergence criterion (default 1e-4).
     pub tolerance: Option<f64>,
     /// "residual" (default), "change" or "both".

@@ -2,7 +2,8 @@
 //! triaxial table as MD, with CD's equilibrium test and a record of every step's solve.
 //!
 //! **Equilibrium** (compaction, relaxation): the step's solve converged, the unbalanced
-//! ratio `mean |m Δv/dt − m g| / mean |f|` is at most `max_unbalanced`, the translational
+//! ratio `mean |m Δv/dt| / mean |f|` (the net force, contacts and gravity, over the mean
+//! contact force) is at most `max_unbalanced`, the translational
 //! kinetic energy over `p V` (p the stage's pressure or, with fixed walls, the wall stress)
 //! is at most `max_ke_ratio`, and, in a compaction, every wall stress is within the
 //! tolerance of the pressure. Rigid particles store no elastic energy: `p V` is the energy
