@@ -132,6 +132,25 @@ pub fn pdf_figure(
     Ok(())
 }
 
+/// An axis label with at most 4 significant digits (log axes put ticks at values such as
+/// 9.999999999999999e-6), in exponent form outside [1e-3, 1e4).
+fn tick(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let a = v.abs();
+    if (1e-3..1e4).contains(&a) {
+        let s = format!("{v:.4}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        s.to_string()
+    } else {
+        let s = format!("{v:.3e}");
+        let (m, e) = s.split_once('e').unwrap_or((&s, "0"));
+        let m = m.trim_end_matches('0').trim_end_matches('.');
+        format!("{m}e{e}")
+    }
+}
+
 fn draw_pdf<DB, X, Y>(
     root: &DrawingArea<DB, Shift>,
     xr: X,
@@ -161,6 +180,8 @@ where
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
         .light_line_style(WHITE)
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
         .draw()
         .map_err(e2s)?;
     for (k, s) in series.iter().enumerate() {
@@ -396,5 +417,17 @@ impl MapBody for Discs {
             }))
             .map_err(e2s)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tick_tests {
+    #[test]
+    fn ticks_are_short() {
+        assert_eq!(super::tick(9.999999999999999e-6), "1e-5");
+        assert_eq!(super::tick(0.001), "0.001");
+        assert_eq!(super::tick(2.5), "2.5");
+        assert_eq!(super::tick(100.0), "100");
+        assert_eq!(super::tick(0.0), "0");
     }
 }
