@@ -237,7 +237,10 @@ fn main() {
 
     // figures: what the tolerance costs, and what it buys
     if tol_rows.is_empty() {
-        println!("wrote {} (no tolerance rows: no figures)", out.join("cd.md").display());
+        println!(
+            "wrote {} (no tolerance rows: no figures)",
+            out.join("cd.md").display()
+        );
         return;
     }
     let pts = |f: &dyn Fn(&Outcome) -> f64| -> Vec<(f64, f64, f64)> {

@@ -638,8 +638,20 @@ fn periodic_box_too_small_names_key() {
             key: Some("box.hi"),
             says: &[
                 "too small along axis 0",
-                "at least 3 × (largest diameter + skin)",
+                "at least 3 × the pair cutoff (largest diameter + skin in MD",
             ],
+        },
+    );
+}
+
+#[test]
+fn cd_periodic_box_too_small_is_refused_before_the_run() {
+    refused(
+        "cd_periodic_box_too_small.in",
+        Expect {
+            line: Some(14),
+            key: Some("box.hi"),
+            says: &["too small along axis 0", "+ alert distance in CD"],
         },
     );
 }

@@ -110,6 +110,20 @@ pub fn run(
 ) -> i32 {
     let root = comm.rank() == 0;
     let (mut cd, wall_mass) = prepare(scene, particles, sbox);
+    // a periodic box must hold three cells of the detection cutoff (as in MD): refused
+    // before anything is written, with the key that sets the box
+    let cutoff = 2.0 * cd.p.radius_range().1 + cd.params.alert;
+    if let Err(e) = crate::neighbor::check_periodic_box(&cd.sbox, cutoff) {
+        let key = match (&scene.packing, scene.box_hi) {
+            (_, Some(_)) => "box.hi",
+            (crate::config::PackingSource::File { .. }, None) => "particles.file",
+            (crate::config::PackingSource::Generate { .. }, None) => "particles.count",
+        };
+        return report((
+            exit::BAD_INPUT,
+            root.then(|| crate::config::InputError::new(&scene.path, key, e.0).to_string()),
+        ));
+    }
     if opts.command == super::Command::Check {
         if root {
             print_check(scene, &cd, wall_mass);

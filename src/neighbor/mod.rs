@@ -127,7 +127,7 @@ pub fn check_periodic_box(sbox: &SimBox, cutoff: f64) -> Result<(), GridError> {
         // fail where this check passed
         if sbox.periodic[k] && (l[k].max(cutoff) / cutoff).floor() < 3.0 {
             return Err(GridError(format!(
-                "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × (largest diameter + skin) = {:.4e} m",
+                "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × the pair cutoff (largest diameter + skin in MD, + alert distance in CD) = {:.4e} m",
                 l[k],
                 3.0 * cutoff
             )));
@@ -162,7 +162,7 @@ impl CellGrid {
             let mut n = ((ext / cutoff).floor() as usize).max(1);
             if wrap[k] && n < 3 {
                 return Err(GridError(format!(
-                    "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × (largest diameter + skin) = {:.4e} m",
+                    "the periodic box is too small along axis {k}: {:.4e} m, it must be at least 3 × the pair cutoff (largest diameter + skin in MD, + alert distance in CD) = {:.4e} m",
                     hi - lo,
                     3.0 * cutoff
                 )));
