@@ -113,6 +113,10 @@ pub enum Criterion {
     Change,
     /// Both.
     Both,
+    /// The largest natural-map residual of one contact over the root-mean-square free
+    /// velocity of a contact: a bound on every contact's error, where `Residual` bounds
+    /// their mean (with N contacts, one contact may carry up to √N times the mean error).
+    Max,
 }
 
 /// Convergence settings of a step.
@@ -151,6 +155,8 @@ pub trait Coupling {
     fn exchange(&mut self, vel: &mut Velocities);
     /// Sums `x` over the ranks, the same bits on every rank (collective).
     fn sum(&mut self, x: &mut [f64]);
+    /// The largest `x` over the ranks (collective).
+    fn max(&mut self, x: f64) -> f64;
 }
 
 /// One rank, nothing shared.
@@ -159,6 +165,9 @@ pub struct Alone;
 impl Coupling for Alone {
     fn exchange(&mut self, _: &mut Velocities) {}
     fn sum(&mut self, _: &mut [f64]) {}
+    fn max(&mut self, x: f64) -> f64 {
+        x
+    }
 }
 
 /// What a solve did.
@@ -287,11 +296,16 @@ pub fn sweep(
 
 /// `‖r − P_K(r − û)‖₂²` over the contacts (absolute, squared).
 pub fn residual2(contacts: &[Contact], vel: &Velocities, r: &[[f64; 3]]) -> f64 {
+    residual2_and_max(contacts, vel, r).0
+}
+
+/// `‖r − P_K(r − û)‖₂²` over the contacts, and the largest contact's squared residual.
+pub fn residual2_and_max(contacts: &[Contact], vel: &Velocities, r: &[[f64; 3]]) -> (f64, f64) {
     contacts
         .iter()
         .zip(r)
         .map(|(c, r)| local::residual2(*r, local_velocity(c, vel), c.mu))
-        .sum::<f64>()
+        .fold((0.0, 0.0f64), |(s, m), x| (s + x, m.max(x)))
 }
 
 /// `‖q‖₂²` of the local velocities `vel` gives (call it on the free velocities).
@@ -367,14 +381,21 @@ pub fn solve_coupled(
                 coupling.exchange(vel);
                 fresh = true;
             }
-            let mut g = [residual2(contacts, vel, r), d, t];
+            let (sum2, max2) = residual2_and_max(contacts, vel, r);
+            let mut g = [sum2, d, t];
             coupling.sum(&mut g);
-            rep.residual = g[0].sqrt() / qn;
+            // Max: the largest contact's residual over the RMS free velocity per contact
+            rep.residual = if s.criterion == Criterion::Max {
+                coupling.max(max2).sqrt() / (qn / total.sqrt())
+            } else {
+                g[0].sqrt() / qn
+            };
             rep.change = if g[2] > 0.0 { g[1] / g[2] } else { 0.0 };
             let ok = match s.criterion {
                 Criterion::Residual => rep.residual <= s.tolerance,
                 Criterion::Change => rep.change <= s.tolerance,
                 Criterion::Both => rep.residual <= s.tolerance && rep.change <= s.tolerance,
+                Criterion::Max => rep.residual <= s.tolerance,
             };
             if ok {
                 rep.converged = true;
@@ -549,6 +570,31 @@ mod tests {
             !rep.converged && rep.sweeps == 3 && rep.residual > 1e-12,
             "{rep:?}"
         );
+    }
+
+    #[test]
+    fn the_max_criterion_bounds_every_contact() {
+        // a column of 40 spheres: at the same tolerance the max criterion is stricter than
+        // the mean one, and on return no contact's residual exceeds it
+        let n = 40;
+        let (col, vel0, c) = column(n, 1.0);
+        let b = col.bodies();
+        let qrms = (velocity_norm2(&c, &vel0) / n as f64).sqrt();
+        let mut runs = Vec::new();
+        for criterion in [Criterion::Residual, Criterion::Max] {
+            let mut vel = vel0.clone();
+            let mut r = vec![[0.0; 3]; n];
+            let s = Settings {
+                criterion,
+                ..Settings::residual(1e-4, 100_000, 1)
+            };
+            let rep = solve(&b, &mut vel, &c, &mut r, &s);
+            assert!(rep.converged, "{criterion:?}: {rep:?}");
+            let (_, max2) = residual2_and_max(&c, &vel, &r);
+            runs.push((rep.sweeps, max2.sqrt() / qrms));
+        }
+        assert!(runs[1].1 <= 1e-4, "{runs:?}");
+        assert!(runs[1].0 >= runs[0].0, "{runs:?}");
     }
 
     #[test]

@@ -255,6 +255,16 @@ impl Coupling for HaloCoupling<'_> {
         global_sums(x, self.comm);
         self.time += t.elapsed();
     }
+
+    fn max(&mut self, x: f64) -> f64 {
+        if self.comm.size() == 1 {
+            return x;
+        }
+        let t = Instant::now();
+        let m = self.comm.max_f64(x);
+        self.time += t.elapsed();
+        m
+    }
 }
 
 /// Sums over the ranks, exactly (the same bits on every rank and every run).

@@ -237,7 +237,7 @@ pub struct CdIn {
     pub push_out: Option<f64>,
     /// Tolerance of the convergence criterion (default 1e-4).
     pub tolerance: Option<f64>,
-    /// "residual" (default), "change" or "both".
+    /// "residual" (default), "change", "both" or "max".
     pub criterion: Option<String>,
     /// Sweep cap per step (default 10,000).
     pub max_sweeps: Option<u64>,
