@@ -166,6 +166,14 @@ fn row(knob: &str, o: &Outcome) -> String {
     )
 }
 
+/// Prints a table row and appends it to the markdown.
+fn add_row(md: &mut String, knob: &str, o: &Outcome) {
+    let r = row(knob, o);
+    println!("{r}");
+    md.push_str(&r);
+    md.push('\n');
+}
+
 fn main() {
     let base = std::fs::read_to_string(root().join("inputs/quick/s1.in")).unwrap();
     let out = root().join("target/accuracy");
@@ -188,10 +196,7 @@ fn main() {
         let text = base.replace("tolerance = 1e-4 ", &format!("tolerance = {tol:e} "));
         assert!(text.contains(&format!("tolerance = {tol:e}")));
         let o = run(&format!("tol{tol:e}"), &text, 1, &work);
-        let r = row(&format!("{tol:.0e}"), &o);
-        println!("{r}");
-        md.push_str(&r);
-        md.push('\n');
+        add_row(&mut md, &format!("{tol:.0e}"), &o);
         tol_rows.push((tol, o));
     }
 
@@ -200,10 +205,7 @@ fn main() {
     for dt in [1e-4, 2e-4, 4e-4].into_iter().filter(|_| want("dt")) {
         let text = base.replace("dt = 2.0e-4 ", &format!("dt = {dt:e} "));
         let o = run(&format!("dt{dt:e}"), &text, 1, &work);
-        let r = row(&format!("{dt:.0e}"), &o);
-        println!("{r}");
-        md.push_str(&r);
-        md.push('\n');
+        add_row(&mut md, &format!("{dt:.0e}"), &o);
     }
 
     md.push_str("\n### Overlaps pushed out per step (1 rank, tolerance 1e-4)\n\n");
@@ -214,10 +216,7 @@ fn main() {
             &format!("max_sweeps = 5000\npush_out = {c:?}"),
         );
         let o = run(&format!("push{c}"), &text, 1, &work);
-        let r = row(&format!("{c}"), &o);
-        println!("{r}");
-        md.push_str(&r);
-        md.push('\n');
+        add_row(&mut md, &format!("{c}"), &o);
     }
 
     md.push_str("\n### Halo exchange interval (2 ranks, tolerance 1e-4)\n\n");
@@ -228,10 +227,7 @@ fn main() {
             &format!("max_sweeps = 5000\nexchange_every = {k}"),
         );
         let o = run(&format!("x{k}"), &text, 2, &work);
-        let r = row(&k.to_string(), &o);
-        println!("{r}");
-        md.push_str(&r);
-        md.push('\n');
+        add_row(&mut md, &k.to_string(), &o);
     }
     std::fs::write(out.join("cd.md"), &md).unwrap();
 

@@ -499,14 +499,7 @@ impl combos::WithLaws for Job<'_> {
         let mut log = crate::protocol::Log {
             out: if root { Some(&mut tee) } else { None },
         };
-        log.line(&format!(
-            "# granmpi {} — {}",
-            env!("CARGO_PKG_VERSION"),
-            scene.path.display()
-        ));
-        if !scene.title.is_empty() {
-            log.line(&format!("# {}", scene.title));
-        }
+        log.head(scene);
         log.line(&format!(
             "# {n} particles, {} rank(s) x {} thread(s), laws: linear spring-dashpot normal{}, dt {:.4e} s = tc/{:.1}, skin {:.3e} m",
             comm.size(),
@@ -787,6 +780,30 @@ fn global_info<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     }
 }
 
+/// The first lines of `granmpi check`, the same for both methods.
+pub(crate) fn print_check_head(
+    scene: &Scene,
+    method: &str,
+    n: u64,
+    diameters: &str,
+    sbox: &SimBox,
+    solid_volume: f64,
+) {
+    let l = sbox.len();
+    println!("input            {}", scene.path.display());
+    println!("method           {method}");
+    println!("particles        {n}");
+    println!("diameters        {diameters}");
+    println!(
+        "box              [{:.4e}, {:.4e}, {:.4e}] m, boundaries {:?}",
+        l.x,
+        l.y,
+        l.z,
+        scene.periodic.map(|p| if p { "periodic" } else { "walls" })
+    );
+    println!("solid fraction   {:.5}", solid_volume / sbox.volume());
+}
+
 fn print_resolved<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     scene: &Scene,
     r: &Resolved,
@@ -795,26 +812,18 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     info: &GlobalInfo,
 ) {
     let (rmin, rmax) = (info.rmin, info.rmax);
-    let l = md.sbox.len();
-    println!("input            {}", scene.path.display());
-    println!("method           md");
-    println!("particles        {n}");
-    println!(
-        "diameters        {:.4e} .. {:.4e} m, mean {:.4e} m",
-        2.0 * rmin,
-        2.0 * rmax,
-        r.mean_d
-    );
-    println!(
-        "box              [{:.4e}, {:.4e}, {:.4e}] m, boundaries {:?}",
-        l.x,
-        l.y,
-        l.z,
-        scene.periodic.map(|p| if p { "periodic" } else { "walls" })
-    );
-    println!(
-        "solid fraction   {:.5}",
-        info.solid_volume / md.sbox.volume()
+    print_check_head(
+        scene,
+        "md",
+        n,
+        &format!(
+            "{:.4e} .. {:.4e} m, mean {:.4e} m",
+            2.0 * rmin,
+            2.0 * rmax,
+            r.mean_d
+        ),
+        &md.sbox,
+        info.solid_volume,
     );
     println!(
         "laws             linear spring-dashpot normal{}",

@@ -46,27 +46,15 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> (Cd, f64) {
 fn print_check(scene: &Scene, cd: &Cd, wall_mass: f64) {
     let p = &cd.p;
     let (rmin, rmax) = p.radius_range();
-    let l = cd.sbox.len();
     let pr = &cd.params;
     let s = &pr.solver;
-    println!("input            {}", scene.path.display());
-    println!("method           cd (rigid spheres, Moreau–Jean, nonlinear Gauss–Seidel)");
-    println!("particles        {}", p.len());
-    println!(
-        "diameters        {:.4e} .. {:.4e} m",
-        2.0 * rmin,
-        2.0 * rmax
-    );
-    println!(
-        "box              [{:.4e}, {:.4e}, {:.4e}] m, boundaries {:?}",
-        l.x,
-        l.y,
-        l.z,
-        scene.periodic.map(|p| if p { "periodic" } else { "walls" })
-    );
-    println!(
-        "solid fraction   {:.5}",
-        p.solid_volume() / cd.sbox.volume()
+    super::print_check_head(
+        scene,
+        "cd (rigid spheres, Moreau–Jean, nonlinear Gauss–Seidel)",
+        p.len() as u64,
+        &format!("{:.4e} .. {:.4e} m", 2.0 * rmin, 2.0 * rmax),
+        &cd.sbox,
+        p.solid_volume(),
     );
     println!("friction         mu {} (walls {})", pr.mu, pr.mu_wall);
     println!("dt, theta        {:.6e} s, {}", pr.dt, pr.theta);
@@ -138,14 +126,7 @@ pub fn run(
         out: if root { Some(&mut tee) } else { None },
     };
     let n = cd.p.len();
-    log.line(&format!(
-        "# granmpi {} — {}",
-        env!("CARGO_PKG_VERSION"),
-        scene.path.display()
-    ));
-    if !scene.title.is_empty() {
-        log.line(&format!("# {}", scene.title));
-    }
+    log.head(scene);
     let s = &cd.params.solver;
     log.line(&format!(
         "# {n} rigid spheres, {} rank(s), contact dynamics: Moreau–Jean (theta {}), dt {:.4e} s, alert {:.3e} m; nonlinear Gauss–Seidel with the exact local Signorini–Coulomb solution, {:?} <= {:.1e}, at most {} sweeps, checked every {}; wall mass {:.4e} kg",

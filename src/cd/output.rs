@@ -4,7 +4,7 @@
 
 use super::nlgs;
 use super::step::{global_sums, Cd};
-use crate::analysis::stress::{add_contact, pressure, scale_by_volume, Side};
+use crate::analysis::stress::{add_contact, scale_by_volume, Side};
 use crate::domain::Comm;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State};
 
@@ -91,20 +91,7 @@ impl Cd {
                 converged,
                 wet: None,
             },
-            particles: ParticleRows {
-                id: p.id[..n_own].to_vec(),
-                radius: p.radius[..n_own].to_vec(),
-                density: p.density[..n_own].to_vec(),
-                position: p.x[..n_own]
-                    .iter()
-                    .map(|x| self.sbox.wrap(x).into())
-                    .collect(),
-                velocity: p.v[..n_own].iter().map(|v| (*v).into()).collect(),
-                angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
-                pressure: stress.iter().map(pressure).collect(),
-                stress,
-                liquid: Vec::new(),
-            },
+            particles: ParticleRows::owned(p, n_own, &self.sbox, stress, Vec::new()),
             contacts: c,
             particle_rank: Vec::new(),
         }

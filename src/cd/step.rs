@@ -190,13 +190,15 @@ struct HaloCoupling<'a> {
 
 impl<'a> HaloCoupling<'a> {
     fn new(halo: &'a Halo, comm: &'a dyn Comm, vel: &Velocities) -> Self {
+        // on one rank nothing is shared: no copies, no buffer
+        let shared = comm.size() > 1;
         HaloCoupling {
             halo,
             comm,
-            base_v: vel.v.clone(),
-            base_w: vel.w.clone(),
+            base_v: if shared { vel.v.clone() } else { Vec::new() },
+            base_w: if shared { vel.w.clone() } else { Vec::new() },
             base_wall: vel.wall,
-            buf: vec![0.0; 6 * vel.v.len()],
+            buf: vec![0.0; if shared { 6 * vel.v.len() } else { 0 }],
             time: Duration::ZERO,
         }
     }
@@ -432,27 +434,9 @@ impl Cd {
                 || (self.imbalance > self.balance_threshold
                     && self.imbalance > 1.02 * self.balanced_at)
             {
-                let s: Vec<[f64; 3]> = self
-                    .p
-                    .x
-                    .iter()
-                    .map(|x| halo::reduced(&self.sbox, x))
-                    .collect();
-                self.decomp =
-                    Decomp::bisect(&s, &work, size, self.sbox.periodic, &self.sbox.len(), comm);
+                (self.decomp, self.balanced_at) =
+                    decomp::rebalance(&self.p.x, &self.sbox, &work, size, comm);
                 self.balances += 1;
-                let mut per = vec![0u64; size];
-                for (i, si) in s.iter().enumerate() {
-                    per[self.decomp.owner(si)] += work[i];
-                }
-                comm.sum_u64(&mut per);
-                let tot: u64 = per.iter().sum();
-                let mx = per.iter().copied().max().unwrap_or(0);
-                self.balanced_at = if tot == 0 {
-                    1.0
-                } else {
-                    mx as f64 * size as f64 / tot as f64
-                };
             }
             let dest: Vec<usize> = self
                 .p
@@ -645,32 +629,30 @@ impl Cd {
                 self.step
             ));
         }
-        // net forces m (v⁺ − v⁻) / dt (contacts and gravity together: zero at rest), and
-        // contact forces |r| / dt
-        let mut sums = [0.0; 8];
+        // global sums: [0] net forces m (v⁺ − v⁻) / dt (contacts and gravity together: zero
+        // at rest), [1] contact forces |r| / dt, [2] active contacts, [3] of which pairs,
+        // [4] particles, [5] contacts, [6..12] the walls' normal forces
+        let mut all = [0.0; 12];
         for i in 0..n_own {
-            sums[0] += self.p.mass[i] * (vel.v[i] - v_old[i]).norm() / dt;
+            all[0] += self.p.mass[i] * (vel.v[i] - v_old[i]).norm() / dt;
         }
         for (c, r) in self.contacts.iter().zip(&self.r) {
+            let wall = nlgs::wall_of(c.b);
             if r[0] > 0.0 {
-                sums[1] += (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / dt;
-                sums[2] += 1.0;
-                if nlgs::wall_of(c.b).is_none() {
-                    sums[3] += 1.0;
+                all[1] += (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / dt;
+                all[2] += 1.0;
+                if wall.is_none() {
+                    all[3] += 1.0;
                 }
             }
-        }
-        sums[5] = n_own as f64;
-        sums[6] = self.contacts.len() as f64;
-        let mut force = [0.0; 6];
-        for (c, r) in self.contacts.iter().zip(&self.r) {
-            if let Some(w) = nlgs::wall_of(c.b) {
-                force[w] += r[0] / dt;
+            if let Some(w) = wall {
+                all[6 + w] += r[0] / dt;
             }
         }
-        let mut all = [sums.to_vec(), force.to_vec()].concat();
+        all[4] = n_own as f64;
+        all[5] = self.contacts.len() as f64;
         global_sums(&mut all, comm);
-        self.walls.force.copy_from_slice(&all[8..14]);
+        self.walls.force.copy_from_slice(&all[6..12]);
         // every copy moves (the solve ended with an exchange, so a ghost has its owner's
         // velocities and moves by the same bits): the gaps of this rank's contacts are then
         // those of the end of the step; owned particles are wrapped into the box, ghosts keep
@@ -694,11 +676,11 @@ impl Cd {
         self.p.w = vel.w;
         self.step += 1;
         self.time += dt;
-        let (n, nc) = (all[5].max(1.0), all[2]);
+        let (n, nc) = (all[4].max(1.0), all[2]);
         let mean_f = if nc > 0.0 { all[1] / nc } else { 0.0 };
         self.last = StepReport {
             solve,
-            contacts: all[6] as u64,
+            contacts: all[5] as u64,
             active: all[2] as u64,
             active_pairs: all[3] as u64,
             max_overlap: comm.max_f64(self.max_overlap()),

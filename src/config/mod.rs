@@ -1005,12 +1005,14 @@ fn cd_settings(c: &Checker, method: Method, inp: &Input) -> Result<Option<CdSett
         "change" => Criterion::Change,
         "both" => Criterion::Both,
         "max" => Criterion::Max,
-        o => return Err(c.err(
-            "cd.criterion",
-            format!(
+        o => {
+            return Err(c.err(
+                "cd.criterion",
+                format!(
                 "unknown criterion \"{o}\"; allowed: \"residual\", \"change\", \"both\", \"max\""
             ),
-        )),
+            ))
+        }
     };
     let count = |k: &str, v: Option<u64>, d: u64| -> Result<usize, InputError> {
         let v = v.unwrap_or(d);

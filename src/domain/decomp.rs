@@ -279,6 +279,37 @@ fn outer(periodic: &[bool; 3]) -> Domain {
 }
 
 /// Work imbalance: the largest rank's work over the mean (1 when there is no work).
+/// New domains for the particles at `x` in `sbox` with weights `work`, by recursive
+/// bisection, and the imbalance they give (busiest part over the mean) before any particle
+/// moves. Collective.
+pub fn rebalance(
+    x: &[V3],
+    sbox: &crate::domain::SimBox,
+    work: &[u64],
+    parts: usize,
+    comm: &dyn Comm,
+) -> (Decomp, f64) {
+    let s: Vec<[f64; 3]> = x
+        .iter()
+        .map(|x| crate::domain::halo::reduced(sbox, x))
+        .collect();
+    let d = Decomp::bisect(&s, work, parts, sbox.periodic, &sbox.len(), comm);
+    let mut per = vec![0u64; parts];
+    for (i, si) in s.iter().enumerate() {
+        per[d.owner(si)] += work[i];
+    }
+    comm.sum_u64(&mut per);
+    let tot: u64 = per.iter().sum();
+    let mx = per.iter().copied().max().unwrap_or(0);
+    let imbalance = if tot == 0 {
+        1.0
+    } else {
+        mx as f64 * parts as f64 / tot as f64
+    };
+    (d, imbalance)
+}
+
+/// The busiest rank's work over the mean (collective).
 pub fn imbalance(work: u64, comm: &dyn Comm) -> f64 {
     let mx = comm.max_f64(work as f64);
     let mut tot = [work];

@@ -122,6 +122,33 @@ pub struct ParticleRows {
     pub liquid: Vec<f64>,
 }
 
+impl ParticleRows {
+    /// The rows of the owned particles `0..n_own` of `p`: positions wrapped into `sbox`, the
+    /// given stresses (their pressures derived) and liquid (empty when dry).
+    pub fn owned(
+        p: &crate::particles::Particles,
+        n_own: usize,
+        sbox: &crate::domain::SimBox,
+        stress: Vec<[f64; 9]>,
+        liquid: Vec<f64>,
+    ) -> Self {
+        ParticleRows {
+            id: p.id[..n_own].to_vec(),
+            radius: p.radius[..n_own].to_vec(),
+            density: p.density[..n_own].to_vec(),
+            position: p.x[..n_own].iter().map(|x| sbox.wrap(x).into()).collect(),
+            velocity: p.v[..n_own].iter().map(|v| (*v).into()).collect(),
+            angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
+            pressure: stress
+                .iter()
+                .map(crate::analysis::stress::pressure)
+                .collect(),
+            stress,
+            liquid,
+        }
+    }
+}
+
 /// Contact rows (this rank's; each contact on exactly one rank).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ContactRows {

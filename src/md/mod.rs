@@ -607,27 +607,9 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 || (self.imbalance > self.balance.threshold
                     && self.imbalance > 1.02 * self.balanced_at))
         {
-            let s: Vec<[f64; 3]> = self
-                .p
-                .x
-                .iter()
-                .map(|x| halo::reduced(&self.sbox, x))
-                .collect();
-            self.decomp =
-                Decomp::bisect(&s, &work, size, self.sbox.periodic, &self.sbox.len(), comm);
             // the imbalance of the new domains, before the particles move
-            let mut per = vec![0u64; size];
-            for (i, si) in s.iter().enumerate() {
-                per[self.decomp.owner(si)] += work[i];
-            }
-            comm.sum_u64(&mut per);
-            let tot: u64 = per.iter().sum();
-            let mx = per.iter().copied().max().unwrap_or(0);
-            self.balanced_at = if tot == 0 {
-                1.0
-            } else {
-                mx as f64 * size as f64 / tot as f64
-            };
+            (self.decomp, self.balanced_at) =
+                decomp::rebalance(&self.p.x, &self.sbox, &work, size, comm);
             self.imbalance = self.balanced_at;
             self.balances += 1;
         } else if first {

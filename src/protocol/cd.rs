@@ -19,8 +19,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::{
-    describe_for, finish_triaxial, next_step, unconverged_detail, walls_of_stage, write_on_root,
-    Log, Next, RunError, StageReport, Triaxial, WriteFn,
+    criteria_hold, describe_for, finish_triaxial, next_step, unconverged_detail, walls_of_stage,
+    write_on_root, Log, Next, RunError, StageReport, Triaxial, WriteFn,
 };
 use crate::cd::step::{Cd, StepReport};
 use crate::config::{Scene, StageKind};
@@ -222,20 +222,8 @@ pub fn run(
             if equilibrium && done % stage.check_every == 0 {
                 stats = cd.stats(comm);
                 checked = true;
-                let ok = rep.solve.converged
-                    && stats.unbalanced <= stage.max_unbalanced
-                    && ke_ratio(&stats, p_ref(&stats), cd.sbox.volume()) <= stage.max_ke_ratio
-                    && stage
-                        .max_ke_per_particle
-                        .is_none_or(|m| stats.ke_trans <= m * stats.n as f64)
-                    && match &stage.kind {
-                        StageKind::Compaction {
-                            pressure,
-                            tolerance,
-                        } => cd.stress_error(*pressure) <= *tolerance,
-                        _ => true,
-                    };
-                if ok {
+                let ke = ke_ratio(&stats, p_ref(&stats), cd.sbox.volume());
+                if rep.solve.converged && criteria_hold(stage, &stats, ke, |p| cd.stress_error(p)) {
                     converged = true;
                 }
             }

@@ -26,6 +26,18 @@ pub struct Log<'a> {
 }
 
 impl Log<'_> {
+    /// The log's first lines: version, input file and title.
+    pub fn head(&mut self, scene: &Scene) {
+        self.line(&format!(
+            "# granmpi {} — {}",
+            env!("CARGO_PKG_VERSION"),
+            scene.path.display()
+        ));
+        if !scene.title.is_empty() {
+            self.line(&format!("# {}", scene.title));
+        }
+    }
+
     /// One line.
     pub fn line(&mut self, s: &str) {
         if let Some(o) = self.out.as_mut() {
@@ -245,31 +257,15 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         }
         scale_by_volume(s, r, nu);
     }
-    let pressure = stress
-        .iter()
-        .map(crate::analysis::stress::pressure)
-        .collect();
-    let particles = ParticleRows {
-        id: p.id[..n_own].to_vec(),
-        radius: p.radius[..n_own].to_vec(),
-        density: p.density[..n_own].to_vec(),
-        position: p.x[..n_own]
+    let liquid = if C::ACTIVE {
+        p.film[..n_own]
             .iter()
-            .map(|x| md.sbox.wrap(x).into())
-            .collect(),
-        velocity: p.v[..n_own].iter().map(|v| (*v).into()).collect(),
-        angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
-        stress,
-        pressure,
-        liquid: if C::ACTIVE {
-            p.film[..n_own]
-                .iter()
-                .map(|&q| q as f64 * quantum)
-                .collect()
-        } else {
-            Vec::new()
-        },
+            .map(|&q| q as f64 * quantum)
+            .collect()
+    } else {
+        Vec::new()
     };
+    let particles = ParticleRows::owned(p, n_own, &md.sbox, stress, liquid);
     let wet = C::ACTIVE.then(|| {
         let (f0, p0) = wet_references(md, mean_d);
         WetMeta {
@@ -429,7 +425,9 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             if equilibrium && done % stage.check_every == 0 {
                 last_stats = md.stats(comm);
                 checked = true;
-                if criteria_hold(stage, &last_stats, md) {
+                if criteria_hold(stage, &last_stats, last_stats.ke_ratio(), |p| {
+                    md.walls.stress_error(&md.sbox, p)
+                }) {
                     converged = true;
                 }
             }
@@ -773,13 +771,16 @@ fn save<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     r
 }
 
-fn criteria_hold<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+/// A stage's equilibrium thresholds on the statistics `s`, with the method's kinetic-energy
+/// ratio `ke_ratio` and the walls' relative stress error `stress_error(p)` (compaction).
+pub(crate) fn criteria_hold(
     stage: &Stage,
     s: &Stats,
-    md: &Md<N, T, C>,
+    ke_ratio: f64,
+    stress_error: impl Fn(f64) -> f64,
 ) -> bool {
     let base = s.unbalanced <= stage.max_unbalanced
-        && s.ke_ratio() <= stage.max_ke_ratio
+        && ke_ratio <= stage.max_ke_ratio
         && stage
             .max_ke_per_particle
             .is_none_or(|m| s.ke_trans <= m * s.n as f64);
@@ -787,7 +788,7 @@ fn criteria_hold<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         StageKind::Compaction {
             pressure,
             tolerance,
-        } => base && md.walls.stress_error(&md.sbox, *pressure) <= *tolerance,
+        } => base && stress_error(*pressure) <= *tolerance,
         _ => base,
     }
 }
