@@ -41,8 +41,22 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// Whether granmpi is built against Open MPI (else MPICH): asked of the MPI library this
+/// bench is linked with, granmpi's own (MPI_Get_library_version may precede MPI_Init).
+fn open_mpi() -> bool {
+    mpi::environment::library_version().is_ok_and(|v| v.contains("Open MPI"))
+}
+
+/// The launcher: `GRANMPI_MPIRUN` (scripts/env.sh), else Debian's for that library.
 fn launcher() -> String {
-    std::env::var("GRANMPI_MPIRUN").unwrap_or_else(|_| "mpirun.mpich".into())
+    std::env::var("GRANMPI_MPIRUN").unwrap_or_else(|_| {
+        if open_mpi() {
+            "mpirun.openmpi"
+        } else {
+            "mpirun.mpich"
+        }
+        .into()
+    })
 }
 
 /// Mean |Σ contact forces| per particle over the mean |contact force| of a state.
@@ -84,7 +98,14 @@ fn run(name: &str, text: &str, ranks: usize, dir: &Path) -> Outcome {
     let out = dir.join(name);
     let _ = std::fs::remove_dir_all(&out);
     let t = Instant::now();
-    let o = Command::new(launcher())
+    let mut cmd = Command::new(launcher());
+    if open_mpi() {
+        // two ranks on a small machine, and root in CI
+        cmd.env("OMPI_MCA_rmaps_base_oversubscribe", "1")
+            .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+            .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1");
+    }
+    let o = cmd
         .args([
             "-np",
             &ranks.to_string(),
@@ -94,7 +115,9 @@ fn run(name: &str, text: &str, ranks: usize, dir: &Path) -> Outcome {
         .arg(&out)
         .arg(&input)
         .output()
-        .expect("cannot start the launcher (GRANMPI_MPIRUN, default mpirun.mpich)");
+        .expect(
+            "cannot start the launcher (GRANMPI_MPIRUN, default mpirun.mpich or mpirun.openmpi)",
+        );
     let seconds = t.elapsed().as_secs_f64();
     assert!(
         o.status.success(),

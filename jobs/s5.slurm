@@ -17,25 +17,40 @@
 #SBATCH --cpus-per-task=2
 #SBATCH --time=04:00:00
 #SBATCH --output=slurm-%x-%j.out
+# Time limits (jobs/README.md, "Time limits"; the logic is in jobs/lib.sh): 300 s before the
+# limit SLURM sends SIGUSR1 to this batch shell only (B:), and the shell sends one SIGUSR1 to
+# srun, which forwards it to every task: each rank gets it once. Signalling the shell rather
+# than the steps (--signal=USR1@300) lets it tell the deadline from a cancel (SIGTERM: no
+# requeue) and stop a series between two runs. The ranks write checkpoint.h5 and exit 5; the
+# job requeues itself (scontrol requeue: it keeps its id, so its directory, and its options;
+# --open-mode=append keeps every part in the output file), at most GRANMPI_MAX_REQUEUES (10)
+# times, and the next part continues with --restart.
+#SBATCH --signal=B:USR1@300
+#SBATCH --requeue
+#SBATCH --open-mode=append
 set -euo pipefail
 
 # module load mpich hdf5/parallel          # example: the modules granmpi was built with
 
 cd "${SLURM_SUBMIT_DIR:-.}"
-bin=target/release/granmpi
-[[ -x "$bin" ]] || { echo "error: $bin not found: build it first with cargo build --release" >&2; exit 1; }
+[[ -f jobs/lib.sh ]] || { echo "error: jobs/lib.sh not found: submit from the repository root" >&2; exit 1; }
+# shellcheck source=jobs/lib.sh
+source jobs/lib.sh
+# bin; job_dir: results/s5-slurm-<job id>/ (the same after a requeue) or $GRANMPI_OUT; traps
+job_init slurm s5
+out="$job_dir"
 
 tasks="${SLURM_NTASKS:-4}"
 threads="${SLURM_CPUS_PER_TASK:-1}"
-out="results/s5-slurm-${SLURM_JOB_ID:-local}"
 echo "granmpi s5: $("$bin" --version), $tasks tasks x $threads threads on $(hostname), out $out/"
 
 # srun does not inherit --cpus-per-task from sbatch on recent SLURM: pass it again.
 # Use the PMI your MPI expects (MPICH: --mpi=pmi2; Open MPI: --mpi=pmix); a mismatch is
 # detected and refused by granmpi.
-start=$(date +%s)
-srun --ntasks="$tasks" --cpus-per-task="$threads" --cpu-bind=cores \
-    "$bin" --threads "$threads" --out "$out" inputs/s5.in
-echo "whole run: $(($(date +%s) - start)) s; results in $out/ (final.h5, stage-<k>.h5, log.txt)"
-# the statistics and figures (serial, a fraction of a second): docs/analysis.md
+# Start, or continue from $out/checkpoint.h5; returns once $out/final.h5 is there (at once
+# when it was already), requeues the job on exit 5, ends the script on any other failure.
+job_run "$out" inputs/s5.in -- srun --ntasks="$tasks" --cpus-per-task="$threads" --cpu-bind=cores \
+    "$bin" --threads "$threads"
+echo "results in $out/ (final.h5, stage-<k>.h5, log.txt)"
+# the statistics and figures (serial, a fraction of a second), once the run is done: docs/analysis.md
 "$bin" analyze "$out/final.h5" --labels S5 --out "$out/analysis"

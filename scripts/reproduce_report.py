@@ -124,7 +124,7 @@ w("# Reproducing the paper\n")
 w(f"Written by `scripts/reproduce` on {datetime.date.today().isoformat()} (commit {commit}), "
   f"from the runs in `{root}/` and their analyses (`granmpi analyze`). Every number below "
   "is read from the analyses' `summary.json`; run times are whole-process times of "
-  "`mpirun.mpich -np N granmpi`, measured by the script (wall clock, and the CPU time of all "
+  f"`{os.environ.get('GRANMPI_MPIRUN', 'mpirun.mpich')} -np N granmpi`, measured by the script (wall clock, and the CPU time of all "
   "ranks).\n")
 w("## The samples\n")
 w("| sample | method | what | particles (paper's) | status | ranks × threads | run time (wall) | CPU time | stage, converged | ν | z | p (Pa) |")

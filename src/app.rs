@@ -13,6 +13,7 @@ use crate::walls::Walls;
 use mpi::traits::Communicator;
 
 pub mod cd;
+pub mod restart;
 
 /// What to do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,6 +35,8 @@ pub struct Options {
     pub out: Option<PathBuf>,
     /// Rayon threads per rank.
     pub threads: usize,
+    /// A checkpoint to continue from.
+    pub restart: Option<PathBuf>,
 }
 
 /// Exit codes.
@@ -46,6 +49,9 @@ pub mod exit {
     pub const RUN_FAILED: i32 = 3;
     /// An output file could not be written.
     pub const IO: i32 = 4;
+    /// A signal (SIGTERM, SIGUSR1, SIGINT) stopped the run after writing a checkpoint:
+    /// continue with `--restart`.
+    pub const STOPPED: i32 = 5;
 }
 
 /// Parameters derived from the scene and the packing.
@@ -67,7 +73,9 @@ pub struct Resolved {
 
 /// Runs the command; returns the process exit code. Every rank calls it.
 pub fn run(opts: Options) -> i32 {
-    let Some(universe) = mpi::initialize() else {
+    // MPI is called by one thread at a time: the pool thread that runs the job (`install`),
+    // not the one that initialised it
+    let Some((universe, _)) = mpi::initialize_with_threading(mpi::Threading::Serialized) else {
         eprintln!("granmpi: error: MPI could not be initialised");
         return 1;
     };
@@ -98,22 +106,55 @@ pub fn run(opts: Options) -> i32 {
     // reported by the lowest rank that saw one.
     let loaded = pool.and_then(|pool| {
         let scene = config::load(&opts.input).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
-        let (particles, sbox) =
-            build_packing(&scene).map_err(|e| (exit::BAD_INPUT, e.to_string()))?;
+        let restart = match &opts.restart {
+            Some(path) => Some(restart::open(path, &scene).map_err(|e| (exit::BAD_INPUT, e))?),
+            None => None,
+        };
+        let (particles, sbox) = match &restart {
+            Some(r) => restart::packing(r, &scene).map_err(|e| (exit::BAD_INPUT, e))?,
+            None => build_packing(&scene).map_err(|e| (exit::BAD_INPUT, e.to_string()))?,
+        };
         let resolved = match scene.method {
             config::Method::Md => {
                 Some(resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?)
             }
             config::Method::Cd => None,
         };
-        Ok((pool, scene, particles, sbox, resolved))
+        Ok((pool, scene, particles, sbox, resolved, restart))
     });
-    let (pool, scene, particles, sbox, resolved) = match agree(&comm, loaded) {
+    let (pool, scene, particles, sbox, resolved, restart) = match agree(&comm, loaded) {
         Ok(x) => x,
         Err(e) => return report(e),
     };
+    if let (Some(r), Command::Check, true) = (&restart, opts.command, comm.rank() == 0) {
+        let names: Vec<String> = scene.stages.iter().map(|s| s.name.clone()).collect();
+        for l in restart::describe(r, &names) {
+            println!("{l}");
+        }
+        println!(
+            "input            {}: its physics is the checkpoint's (only {} may differ)",
+            scene.path.display(),
+            restart::FREE_KEYS.join(", ")
+        );
+        println!();
+    }
+    if opts.command == Command::Run {
+        // a file that grows past the process's size limit (ulimit -f) fails its write, and
+        // is reported as an output error, instead of the signal killing every rank
+        // SAFETY: setting a signal's disposition to "ignore" has no other effect.
+        unsafe {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+        }
+        if let Err(e) = crate::protocol::checkpoint::catch_signals() {
+            return report((
+                1,
+                (comm.rank() == 0).then(|| format!("cannot catch signals: {e}")),
+            ));
+        }
+    }
     let Some(resolved) = resolved else {
-        return pool.install(|| cd::run(&scene, &opts, &comm, particles, sbox));
+        let code = pool.install(|| cd::run(&scene, &opts, &comm, particles, sbox, restart));
+        return after_run(code, universe);
     };
     let job = Job {
         scene: &scene,
@@ -122,8 +163,32 @@ pub fn run(opts: Options) -> i32 {
         particles,
         sbox,
         resolved,
+        restart,
     };
-    pool.install(|| combos::dispatch(&scene, job))
+    let code = pool.install(|| combos::dispatch(&scene, job));
+    after_run(code, universe)
+}
+
+/// Ends MPI after a run, except after a failed write: HDF5 keeps a file whose close failed
+/// (a full disk) and crashes when MPI's finalisation makes it close its files again, so the
+/// process then exits without it (every rank knows of the failure, and exits with code 4).
+fn after_run(code: i32, universe: mpi::environment::Universe) -> i32 {
+    if code == exit::IO {
+        std::mem::forget(universe);
+    }
+    code
+}
+
+/// What a run stopped by a signal says: where the checkpoint is, how to continue.
+pub(crate) fn stopped_message(e: &crate::protocol::RunError, scene: &Scene) -> String {
+    match e {
+        crate::protocol::RunError::Stopped { file, .. } => format!(
+            "{e}; continue with: granmpi {} --restart {file} (exit status {})",
+            scene.path.display(),
+            exit::STOPPED
+        ),
+        _ => e.to_string(),
+    }
 }
 
 /// Prints an agreed failure's message (on the rank that carries it); returns its exit code.
@@ -214,10 +279,18 @@ pub fn launcher_mismatch(size: usize) -> Option<(bool, String)> {
             let lib = mpi::environment::library_version()
                 .map(|v| v.lines().next().unwrap_or("").trim().to_string())
                 .unwrap_or_else(|_| "unknown".into());
+            // Debian's launcher of that library, and the other MPI its `mpirun` may be
+            let own = if lib.contains("Open MPI") {
+                format!("`mpirun.openmpi -np {n} granmpi ...` for Open MPI (Debian's `mpirun` may point to MPICH), or on a cluster the `mpirun`/`srun --mpi=pmix`")
+            } else if lib.contains("MPICH") {
+                format!("`mpirun.mpich -np {n} granmpi ...` for MPICH (Debian's `mpirun` may point to Open MPI), or on a cluster the `mpirun`/`srun --mpi=pmi2`")
+            } else {
+                "on a cluster the `mpirun`/`srun`".to_string()
+            };
             return Some((
                 rank == 0,
                 format!(
-                    "started by {who} as one of {n} processes ({size_var}={n}), but the MPI library granmpi was built with ({lib}) sees every process alone, as rank 0 of 1: the launcher does not belong to that library, and the {n} copies would each run the whole scene and write the same files. Start it with the launcher of that library: `mpirun.mpich -np {n} granmpi ...` for MPICH (Debian's `mpirun` may point to Open MPI), or on a cluster the `mpirun`/`srun --mpi=pmi2` of the MPI module granmpi was built with"
+                    "started by {who} as one of {n} processes ({size_var}={n}), but the MPI library granmpi was built with ({lib}) sees every process alone, as rank 0 of 1: the launcher does not belong to that library, and the {n} copies would each run the whole scene and write the same files. Start it with the launcher of that library: {own} of the MPI module granmpi was built with"
                 ),
             ));
         }
@@ -386,6 +459,7 @@ struct Job<'a> {
     particles: Particles,
     sbox: SimBox,
     resolved: Resolved,
+    restart: Option<restart::Restart>,
 }
 
 /// stdout plus a log file.
@@ -399,6 +473,7 @@ pub(crate) fn open_output(
     scene: &Scene,
     opts: &Options,
     comm: &dyn Comm,
+    particles: u64,
 ) -> Result<(PathBuf, Tee), (i32, Option<String>)> {
     let root = comm.rank() == 0;
     let out_dir = opts.out.clone().unwrap_or_else(|| {
@@ -424,11 +499,36 @@ pub(crate) fn open_output(
         Ok(())
     };
     agree(comm, made)?;
+    // the log (appended to when a run is resumed), and the room the files will need
     let file = if root {
-        std::fs::File::create(out_dir.join("log.txt")).ok()
+        let log = out_dir.join("log.txt");
+        let opened = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(opts.restart.is_some())
+            .truncate(opts.restart.is_none())
+            .open(&log)
+            .map_err(|e| {
+                (
+                    exit::IO,
+                    format!(
+                        "{}: cannot write in the output directory: {e}",
+                        log.display()
+                    ),
+                )
+            })
+            .and_then(|f| {
+                restart::check_room(&out_dir, particles).map_err(|m| (exit::IO, m))?;
+                Ok(f)
+            });
+        match opened {
+            Ok(f) => Ok(Some(f)),
+            Err(e) => Err(e),
+        }
     } else {
-        None
+        Ok(None)
     };
+    let file = agree(comm, file)?;
     Ok((out_dir, Tee { file }))
 }
 
@@ -464,6 +564,7 @@ impl combos::WithLaws for Job<'_> {
             particles,
             sbox,
             resolved,
+            restart,
         } = self;
         let root = comm.rank() == 0;
         // a failure every rank knows of: the root reports it
@@ -473,6 +574,18 @@ impl combos::WithLaws for Job<'_> {
             }
             code
         };
+        let resume = match restart
+            .as_ref()
+            .map(|r| restart::md_resume::<T, C>(r, scene))
+        {
+            None => None,
+            Some(Ok(x)) => Some(x),
+            Some(Err(e)) => return report((exit::BAD_INPUT, root.then_some(e))),
+        };
+        let (resume_md, progress) = match resume {
+            Some((a, b)) => (Some(a), Some(b)),
+            None => (None, None),
+        };
         let (mut md, relax_steps) = match prepare(
             scene,
             &resolved,
@@ -480,6 +593,7 @@ impl combos::WithLaws for Job<'_> {
             sbox,
             (normal, tangential, cohesion),
             comm,
+            resume_md,
         ) {
             Ok(x) => x,
             Err(e) => return report(e),
@@ -492,7 +606,7 @@ impl combos::WithLaws for Job<'_> {
             }
             return exit::OK;
         }
-        let (out_dir, mut tee) = match open_output(scene, opts, comm) {
+        let (out_dir, mut tee) = match open_output(scene, opts, comm, n) {
             Ok(x) => x,
             Err(e) => return report(e),
         };
@@ -500,6 +614,14 @@ impl combos::WithLaws for Job<'_> {
             out: if root { Some(&mut tee) } else { None },
         };
         log.head(scene);
+        if let Some(r) = &restart {
+            log.line(&format!(
+                "# resumed from the checkpoint {} at step {} (written on {} rank(s) of this run or an earlier one)",
+                r.path.display(),
+                md.step,
+                r.state.particle_rank.iter().max().map_or(1, |&m| m + 1)
+            ));
+        }
         log.line(&format!(
             "# {n} particles, {} rank(s) x {} thread(s), laws: linear spring-dashpot normal{}, dt {:.4e} s = tc/{:.1}, skin {:.3e} m",
             comm.size(),
@@ -531,8 +653,19 @@ impl combos::WithLaws for Job<'_> {
         let write = |path: &Path, st: &h5::State| {
             h5::write_state(path, st, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
         };
+        let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
+            h5::write_state_with(path, st, t, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
+        };
+        let mut ck = crate::protocol::checkpoint::Checkpointer::new(
+            scene.checkpoint.clone(),
+            &out_dir,
+            &write_ck,
+            10,
+        );
         let t0 = std::time::Instant::now();
-        let result = crate::protocol::run(&mut md, scene, comm, &out_dir, &write, &mut log);
+        let result = crate::protocol::run(
+            &mut md, scene, comm, &out_dir, &write, &mut log, &mut ck, progress,
+        );
         let total = t0.elapsed().as_secs_f64();
         match result {
             Ok(reports) => {
@@ -574,6 +707,12 @@ impl combos::WithLaws for Job<'_> {
                 exit::OK
             }
             Err(crate::protocol::RunError::Io(m)) => fail(exit::IO, &m),
+            Err(e @ crate::protocol::RunError::Stopped { .. }) => {
+                if root {
+                    eprintln!("granmpi: {}", stopped_message(&e, scene));
+                }
+                exit::STOPPED
+            }
             // the rank that saw the failure reports it
             Err(crate::protocol::RunError::Step(crate::md::StepError::Remote, _)) => {
                 exit::RUN_FAILED
@@ -594,6 +733,7 @@ pub fn prepare<T: TangentialLaw, C: CohesionLaw>(
     sbox: SimBox,
     laws: (LinearDashpot, T, C),
     comm: &dyn Comm,
+    resume: Option<restart::MdResume<T, C>>,
 ) -> Result<(Md<LinearDashpot, T, C>, Option<u64>), (i32, Option<String>)> {
     let (normal, tangential, cohesion) = laws;
     let mass: f64 = particles.mass.iter().sum();
@@ -609,6 +749,16 @@ pub fn prepare<T: TangentialLaw, C: CohesionLaw>(
         threshold: scene.balance_threshold,
         by_pairs: scene.balance_by_pairs,
     };
+    if let Some((scalars, restore)) = resume {
+        // a checkpoint: its lists, histories and forces, no overlap check (it was done)
+        return match md.resume(&scalars, restore, comm) {
+            Ok(()) => Ok((md, None)),
+            Err(e) => Err((
+                exit::BAD_INPUT,
+                (comm.rank() == 0).then(|| format!("cannot resume the checkpoint: {e}")),
+            )),
+        };
+    }
     if let Err(e) = md.setup(comm) {
         // only the cell grid can fail before the first step: a periodic box too small
         let key = match (&scene.packing, scene.box_hi) {
@@ -907,10 +1057,20 @@ pub fn run_serial(path: &Path, out_dir: &Path) -> Result<SerialRun, String> {
         let write = |path: &Path, st: &h5::State| {
             h5::write_state(path, st, h5::Driver::Serial).map_err(|e| e.to_string())
         };
+        let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
+            h5::write_state_with(path, st, t, h5::Driver::Serial).map_err(|e| e.to_string())
+        };
+        let mut ck = crate::protocol::checkpoint::Checkpointer::new(
+            scene.checkpoint.clone(),
+            out_dir,
+            &write_ck,
+            1,
+        );
         let mut log = crate::protocol::Log { out: None };
-        let reports =
-            crate::protocol::cd::run(&mut cd, &scene, &comm, out_dir, &write, &mut log, wall_mass)
-                .map_err(|e| e.to_string())?;
+        let reports = crate::protocol::cd::run(
+            &mut cd, &scene, &comm, out_dir, &write, &mut log, wall_mass, &mut ck, None,
+        )
+        .map_err(|e| e.to_string())?;
         let final_state = h5::read_state(&out_dir.join("final.h5")).map_err(|e| e.to_string())?;
         return Ok(SerialRun {
             reports,
@@ -955,15 +1115,33 @@ impl combos::WithLaws for SerialJob<'_> {
             self.sbox,
             (normal, tangential, cohesion),
             &comm,
+            None,
         )
         .map_err(|e| e.1.unwrap_or_default())?;
         let write = |path: &Path, st: &h5::State| {
             h5::write_state(path, st, h5::Driver::Serial).map_err(|e| e.to_string())
         };
+        let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
+            h5::write_state_with(path, st, t, h5::Driver::Serial).map_err(|e| e.to_string())
+        };
+        let mut ck = crate::protocol::checkpoint::Checkpointer::new(
+            self.scene.checkpoint.clone(),
+            self.out_dir,
+            &write_ck,
+            10,
+        );
         let mut log = crate::protocol::Log { out: None };
-        let reports =
-            crate::protocol::run(&mut md, self.scene, &comm, self.out_dir, &write, &mut log)
-                .map_err(|e| e.to_string())?;
+        let reports = crate::protocol::run(
+            &mut md,
+            self.scene,
+            &comm,
+            self.out_dir,
+            &write,
+            &mut log,
+            &mut ck,
+            None,
+        )
+        .map_err(|e| e.to_string())?;
         let final_state =
             h5::read_state(&self.out_dir.join("final.h5")).map_err(|e| e.to_string())?;
         let stats = md.stats(&comm);

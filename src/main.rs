@@ -11,7 +11,7 @@ use granmpi::app::{self, Command, Options};
     version,
     about = "Discrete-element simulation of dry and wet granular packings, distributed over MPI",
     args_conflicts_with_subcommands = true,
-    after_help = "Examples:\n  granmpi inputs/quick/s5.in                 run a small sample on one rank\n  mpirun.mpich -np 1 granmpi inputs/s5.in    run the paper-size S5 sample\n  granmpi check inputs/s5.in                 validate, print dt, tc, stiffness level, N\n  granmpi analyze results/s7/final.h5        force pdfs, stresses, percolation: report + figures\n  granmpi --threads 2 --out /tmp/r inputs/s4.in\n\nExit codes: 0 done, 2 bad input, 3 run failed (state kept in last_good.h5), 4 output error."
+    after_help = "Examples:\n  granmpi inputs/quick/s5.in                 run a small sample on one rank\n  mpirun.mpich -np 1 granmpi inputs/s5.in    run the paper-size S5 sample\n  granmpi check inputs/s5.in                 validate, print dt, tc, stiffness level, N\n  granmpi analyze results/s7/final.h5        force pdfs, stresses, percolation: report + figures\n  granmpi --threads 2 --out /tmp/r inputs/s4.in\n\nExit codes: 0 done, 2 bad input, 3 run failed (state kept in last_good.h5), 4 output error, 5 stopped by a signal (checkpoint written: continue with --restart)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -24,6 +24,9 @@ struct Cli {
     /// Rayon threads per MPI rank.
     #[arg(long, default_value_t = 1, global = true)]
     threads: usize,
+    /// Continue the run from this checkpoint (with `check`: say what it holds).
+    #[arg(long, global = true, value_name = "FILE")]
+    restart: Option<std::path::PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -67,6 +70,7 @@ fn main() {
         input,
         out: cli.out,
         threads: cli.threads,
+        restart: cli.restart,
     });
     std::process::exit(code);
 }

@@ -1,4 +1,5 @@
-//! Domain decomposition under `mpirun.mpich`: the same input on 1, 2, 3 and 4 ranks (and
+//! Domain decomposition under MPI (`common::mpirun`: `mpirun.mpich`, or `mpirun.openmpi` for
+//! the Open MPI build): the same input on 1, 2, 3 and 4 ranks (and
 //! with threads) gives the same bits; a rank may own nothing; a one-sided packing balances;
 //! errors on one rank end every rank with one message; a foreign launcher is refused.
 //!
@@ -305,11 +306,23 @@ fn a_foreign_launcher_is_detected_and_refused() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let input = root().join("inputs/quick/s5.in");
-    // what Open MPI's mpirun sets for the first of two processes; MPICH sees a singleton
+    // what the other MPI's launcher sets for the first of two processes, which the library
+    // granmpi is built with sees as a singleton: Open MPI's mpirun for an MPICH build,
+    // MPICH's (a PMI launcher) for an Open MPI build; and the launcher the message names
+    let (size, rank, foreign, own) = if common::open_mpi() {
+        ("PMI_SIZE", "PMI_RANK", "a PMI launcher", "mpirun.openmpi")
+    } else {
+        (
+            "OMPI_COMM_WORLD_SIZE",
+            "OMPI_COMM_WORLD_RANK",
+            "Open MPI",
+            "mpirun.mpich",
+        )
+    };
     let o = run_with_timeout(
         Command::new(bin())
-            .env("OMPI_COMM_WORLD_SIZE", "2")
-            .env("OMPI_COMM_WORLD_RANK", "0")
+            .env(size, "2")
+            .env(rank, "0")
             .arg("--out")
             .arg(&out)
             .arg(&input),
@@ -317,13 +330,13 @@ fn a_foreign_launcher_is_detected_and_refused() {
     );
     assert_eq!(o.status.code(), Some(2));
     let e = text(&o.stderr);
-    assert!(e.contains("Open MPI") && e.contains("mpirun.mpich"), "{e}");
+    assert!(e.contains(foreign) && e.contains(own), "{e}");
     assert!(!out.exists());
     // the second process is silent
     let o = run_with_timeout(
         Command::new(bin())
-            .env("OMPI_COMM_WORLD_SIZE", "2")
-            .env("OMPI_COMM_WORLD_RANK", "1")
+            .env(size, "2")
+            .env(rank, "1")
             .arg("--out")
             .arg(&out)
             .arg(&input),

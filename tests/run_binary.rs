@@ -1,4 +1,4 @@
-//! The `granmpi` binary end to end: a sample run under `mpirun.mpich` with its HDF5 output
+//! The `granmpi` binary end to end: a sample run under MPI (`common::mpirun`) with its HDF5 output
 //! read back, and the hard cases that must end
 //! a run with a clear message and keep the last good state.
 
@@ -9,14 +9,14 @@ use std::time::Duration;
 use granmpi::io::h5::{self, partial_name};
 
 mod common;
-use common::{bin, mpirun, root, run_with_timeout, scene, stderr, stdout};
+use common::{bin, mpirun_command, root, run_with_timeout, scene, stderr, stdout};
 
 #[test]
 fn quick_s5_runs_under_mpirun_and_writes_a_complete_hdf5_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let o = run_with_timeout(
-        Command::new(mpirun())
+        mpirun_command()
             .args(["-np", "1", bin(), "--out"])
             .arg(&out)
             .arg(root().join("inputs/quick/s5.in")),

@@ -9,11 +9,10 @@
 //! - a cluster of spheres of size ratio 10 with bridges: no NaN, bounded energy.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
 mod common;
-use common::{mpirun, root, run_with_timeout, same_bits_for, small, text, write_input};
+use common::{mpirun_command, root, run_with_timeout, same_bits_for, small, text, write_input};
 
 use granmpi::config::{Damping, Material};
 use granmpi::domain::{Serial, SimBox};
@@ -121,7 +120,7 @@ fn liquid_is_conserved_and_rank_independent_through_the_s7_protocol() {
 
 fn run_one(input: &Path, out: &Path) -> String {
     let o = run_with_timeout(
-        Command::new(mpirun())
+        mpirun_command()
             .args(["-np", "1", common::bin(), "--out"])
             .arg(out)
             .arg(input),

@@ -95,9 +95,35 @@ pub fn run(
     comm: &MpiComm,
     particles: Particles,
     sbox: SimBox,
+    restart: Option<super::restart::Restart>,
 ) -> i32 {
     let root = comm.rank() == 0;
-    let (mut cd, wall_mass) = prepare(scene, particles, sbox);
+    let (mut cd, mut wall_mass) = prepare(scene, particles, sbox);
+    let mut progress = None;
+    if let Some(r) = &restart {
+        use crate::cd::checkpoint as cc;
+        let resumed = (|| -> Result<_, String> {
+            let p = super::restart::progress(r, scene, "cd")?;
+            let same = cd
+                .resume(
+                    r.table(cc::PARTICLES)?,
+                    r.table(cc::CONTACTS)?,
+                    r.table(cc::SCALARS)?,
+                    comm,
+                )
+                .map_err(|e| r.bad(e))?;
+            Ok((p, same))
+        })();
+        match super::agree(comm, resumed.map_err(|e| (exit::BAD_INPUT, e))) {
+            Ok((p, same)) => {
+                progress = Some((p, same));
+                // the mass the stages gave the walls (the sum over the particles in their
+                // first order)
+                wall_mass = cd.walls.mass;
+            }
+            Err(e) => return report(e),
+        }
+    }
     // a periodic box must hold three cells of the detection cutoff (as in MD): refused
     // before anything is written, with the key that sets the box
     let cutoff = 2.0 * cd.p.radius_range().1 + cd.params.alert;
@@ -118,15 +144,32 @@ pub fn run(
         }
         return exit::OK;
     }
-    let (out_dir, mut tee) = match open_output(scene, opts, comm) {
+    let n_all = {
+        let mut v = [cd.n_own() as u64];
+        comm.sum_u64(&mut v);
+        v[0]
+    };
+    let (out_dir, mut tee) = match open_output(scene, opts, comm, n_all) {
         Ok(x) => x,
         Err(e) => return report(e),
     };
     let mut log = crate::protocol::Log {
         out: if root { Some(&mut tee) } else { None },
     };
-    let n = cd.p.len();
+    let n = n_all;
     log.head(scene);
+    if let (Some(r), Some((_, same))) = (&restart, &progress) {
+        log.line(&format!(
+            "# resumed from the checkpoint {} at step {}{}",
+            r.path.display(),
+            cd.step,
+            if *same {
+                ", on its number of ranks: the same bits as the run that was not stopped"
+            } else {
+                ", on another number of ranks than it was written on: the particles are distributed anew and the sweeps coupled differently (the same physics, other bits)"
+            }
+        ));
+    }
     let s = &cd.params.solver;
     log.line(&format!(
         "# {n} rigid spheres, {} rank(s), contact dynamics: Moreau–Jean (theta {}), dt {:.4e} s, alert {:.3e} m; nonlinear Gauss–Seidel with the exact local Signorini–Coulomb solution, {:?} <= {:.1e}, at most {} sweeps, checked every {}; wall mass {:.4e} kg",
@@ -152,9 +195,27 @@ pub fn run(
     let write = |path: &Path, st: &h5::State| {
         h5::write_state(path, st, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
     };
+    let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
+        h5::write_state_with(path, st, t, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
+    };
+    let mut ck = crate::protocol::checkpoint::Checkpointer::new(
+        scene.checkpoint.clone(),
+        &out_dir,
+        &write_ck,
+        1,
+    );
     let t0 = std::time::Instant::now();
-    let result =
-        crate::protocol::cd::run(&mut cd, scene, comm, &out_dir, &write, &mut log, wall_mass);
+    let result = crate::protocol::cd::run(
+        &mut cd,
+        scene,
+        comm,
+        &out_dir,
+        &write,
+        &mut log,
+        wall_mass,
+        &mut ck,
+        progress.map(|p| p.0),
+    );
     let total = t0.elapsed().as_secs_f64();
     match result {
         Ok(reports) => {
@@ -194,6 +255,12 @@ pub fn run(
                 eprintln!("granmpi: error: {m}");
             }
             exit::IO
+        }
+        Err(e @ crate::protocol::RunError::Stopped { .. }) => {
+            if root {
+                eprintln!("granmpi: {}", super::stopped_message(&e, scene));
+            }
+            exit::STOPPED
         }
         Err(e) => report((exit::RUN_FAILED, root.then(|| e.to_string()))),
     }

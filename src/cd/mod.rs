@@ -6,6 +6,7 @@
 //! fixed or stress-controlled walls on one rank (`step`), and the state in the HDF5 schema
 //! (`output`). The stages, `method = "cd"` inputs and the distributed sweep build on it.
 
+pub mod checkpoint;
 pub mod local;
 pub mod nlgs;
 pub mod output;

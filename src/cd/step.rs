@@ -322,6 +322,37 @@ impl Cd {
         self.halo.n_own
     }
 
+    /// The imbalance the last balance reached.
+    pub fn balanced_at(&self) -> f64 {
+        self.balanced_at
+    }
+
+    /// Takes back a checkpoint's domains and balance state: this rank's particles are the
+    /// ones it owned (collective).
+    pub(crate) fn restore_balance(
+        &mut self,
+        decomp: Decomp,
+        balances: u64,
+        balanced_at: f64,
+        imbalance: f64,
+        comm: &dyn Comm,
+    ) {
+        self.decomp = decomp;
+        self.balances = balances;
+        self.balanced_at = balanced_at;
+        self.imbalance = imbalance;
+        self.rmax = comm.max_f64(self.p.radius_range().1);
+        self.distributed = true;
+    }
+
+    /// Distributes every particle anew (a checkpoint resumed on another number of ranks).
+    pub(crate) fn redistribute(&mut self, comm: &dyn Comm) {
+        self.distributed = false;
+        self.balances = 0;
+        self.decomp = Decomp::single(self.sbox.periodic);
+        self.distribute(comm);
+    }
+
     /// Puts the walls under `pressure` (None: fixed), each with mass `mass`.
     pub fn set_walls(&mut self, pressure: Option<f64>, mass: f64) {
         self.walls.pressure = pressure;

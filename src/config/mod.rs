@@ -234,6 +234,8 @@ pub struct Scene {
     pub stages: Vec<Stage>,
     /// Output settings.
     pub output: schema::OutputIn,
+    /// Checkpoint settings.
+    pub checkpoint: schema::CheckpointIn,
     /// Load-balance threshold (busiest rank's work over the mean).
     pub balance_threshold: f64,
     /// Balance by pair candidates (true) or particle counts.
@@ -849,6 +851,13 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
     if inp.output.log_every == 0 {
         return Err(c.err("output.log_every", "must be >= 1"));
     }
+    let m = inp.checkpoint.every_minutes;
+    if !(m.is_finite() && m >= 0.0) {
+        return Err(c.err(
+            "checkpoint.every_minutes",
+            format!("{m} is not a duration; allowed: a number of minutes >= 0 (0: no checkpoint by time)"),
+        ));
+    }
 
     Ok(Scene {
         path: path.to_path_buf(),
@@ -875,6 +884,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         skin,
         stages,
         output: inp.output.clone(),
+        checkpoint: inp.checkpoint.clone(),
         balance_threshold,
         balance_by_pairs,
         cohesion,

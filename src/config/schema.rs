@@ -39,6 +39,9 @@ pub struct Input {
     /// Output: log and saved states.
     #[serde(default)]
     pub output: OutputIn,
+    /// Checkpoints: when the run writes one to continue from.
+    #[serde(default)]
+    pub checkpoint: CheckpointIn,
     /// Load balance of the rank domains.
     #[serde(default)]
     pub balance: BalanceIn,
@@ -300,6 +303,36 @@ pub struct OutputIn {
     /// Steps between periodic state files `state-<step>.h5` (0: none).
     #[serde(default)]
     pub save_every: u64,
+}
+
+/// `[checkpoint]`: when `checkpoint.h5` is written (atomically) in the output directory.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointIn {
+    /// Steps between two checkpoints (0: none by step count; default 0).
+    #[serde(default)]
+    pub every_steps: u64,
+    /// Minutes of wall time between two checkpoints (0: none by time; default 0).
+    #[serde(default)]
+    pub every_minutes: f64,
+    /// A checkpoint at the end of every stage (default true).
+    #[serde(default = "default_true")]
+    pub at_stage_end: bool,
+    /// Keep every checkpoint as `checkpoint-<step>.h5` too (default false: only the last,
+    /// `checkpoint.h5`).
+    #[serde(default)]
+    pub keep: bool,
+}
+
+impl Default for CheckpointIn {
+    fn default() -> Self {
+        Self {
+            every_steps: 0,
+            every_minutes: 0.0,
+            at_stage_end: true,
+            keep: false,
+        }
+    }
 }
 
 impl Default for OutputIn {

@@ -71,6 +71,84 @@ impl Decomp {
         }
     }
 
+    /// The decomposition as words (checkpoints): periodic axes, the tree, the domains.
+    pub fn encode(&self) -> Vec<u64> {
+        let mut w: Vec<u64> = self.periodic.iter().map(|&b| b as u64).collect();
+        w.push(self.nodes.len() as u64);
+        for n in &self.nodes {
+            w.extend(match *n {
+                Node::Leaf(r) => [0, r as u64, 0, 0, 0],
+                Node::Split {
+                    axis,
+                    cut,
+                    left,
+                    right,
+                } => [1, axis as u64, cut.to_bits(), left as u64, right as u64],
+            });
+        }
+        w.push(self.domains.len() as u64);
+        for d in &self.domains {
+            w.extend(d.lo.iter().chain(&d.hi).map(|x| x.to_bits()));
+        }
+        w
+    }
+
+    /// The decomposition of [`Decomp::encode`]'s words, checked (a tree whose every path
+    /// ends in a leaf of one of the domains).
+    pub fn decode(w: &[u64]) -> Result<Self, String> {
+        let bad = || "a damaged domain decomposition".to_string();
+        let get = |k: usize| w.get(k).copied().ok_or_else(bad);
+        let periodic = [get(0)? != 0, get(1)? != 0, get(2)? != 0];
+        let nn = get(3)? as usize;
+        let mut k = 4;
+        let mut nodes = Vec::new();
+        for _ in 0..nn.min(w.len()) {
+            let v: Vec<u64> = (0..5).map(|q| get(k + q)).collect::<Result<_, _>>()?;
+            k += 5;
+            nodes.push(if v[0] == 0 {
+                Node::Leaf(v[1] as usize)
+            } else {
+                Node::Split {
+                    axis: v[1] as usize,
+                    cut: f64::from_bits(v[2]),
+                    left: v[3] as usize,
+                    right: v[4] as usize,
+                }
+            });
+        }
+        let nd = get(k)? as usize;
+        k += 1;
+        let mut domains = Vec::new();
+        for _ in 0..nd.min(w.len()) {
+            let v: Vec<f64> = (0..6)
+                .map(|q| get(k + q).map(f64::from_bits))
+                .collect::<Result<_, _>>()?;
+            k += 6;
+            domains.push(Domain {
+                lo: [v[0], v[1], v[2]],
+                hi: [v[3], v[4], v[5]],
+            });
+        }
+        if nodes.len() != nn || domains.len() != nd || k != w.len() || nodes.is_empty() {
+            return Err(bad());
+        }
+        // every child index points forward (no cycle), every leaf names a domain
+        for (i, n) in nodes.iter().enumerate() {
+            match *n {
+                Node::Leaf(r) if r < nd => {}
+                Node::Split {
+                    axis, left, right, ..
+                } if axis < 3 && left > i && right > i && left < nn && right < nn => {}
+                _ => return Err(bad()),
+            }
+        }
+        Ok(Decomp {
+            nodes,
+            domains,
+            periodic,
+        })
+    }
+
     /// Number of domains.
     pub fn parts(&self) -> usize {
         self.domains.len()

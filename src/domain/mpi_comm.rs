@@ -19,6 +19,11 @@ pub struct MpiComm {
     pub polite: bool,
 }
 
+// SAFETY: Open MPI's `MPI_Comm` is a pointer, so rsmpi's communicator is not `Sync` there
+// (MPICH's is an `int`, and it is). The job shares `&MpiComm` with the pool thread that runs
+// it (`pool.install`), and only that thread calls MPI, one call at a time, as with MPICH.
+unsafe impl Sync for MpiComm {}
+
 impl MpiComm {
     /// Wraps the world communicator; waits politely when the node is oversubscribed.
     pub fn new(world: SimpleCommunicator) -> Self {

@@ -187,6 +187,98 @@ pub struct State {
     pub particle_rank: Vec<u32>,
 }
 
+/// A column of an extra table: `width` values per row, flattened.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Column {
+    /// Unsigned integers (ids, counts, or the bits of floats that must survive exactly).
+    U64(Vec<u64>),
+    /// Floats.
+    F64(Vec<f64>),
+}
+
+impl Column {
+    fn len(&self) -> usize {
+        match self {
+            Column::U64(v) => v.len(),
+            Column::F64(v) => v.len(),
+        }
+    }
+}
+
+/// An extra table of a file: group `name` (a path such as `checkpoint/pairs`) with
+/// one dataset per column, this rank's rows (each rank writes its own, like the particles).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Table {
+    /// Group path.
+    pub name: String,
+    /// This rank's rows.
+    pub rows: usize,
+    /// (name, width, values) of each column.
+    pub cols: Vec<(String, usize, Column)>,
+}
+
+impl Table {
+    /// An empty table of `rows` rows.
+    pub fn new(name: &str, rows: usize) -> Self {
+        Table {
+            name: name.to_string(),
+            rows,
+            cols: Vec::new(),
+        }
+    }
+
+    /// Adds a column of `width` values per row.
+    pub fn col(&mut self, name: &str, width: usize, data: Column) -> &mut Self {
+        assert_eq!(
+            data.len(),
+            width * self.rows,
+            "column {name} of {}",
+            self.name
+        );
+        self.cols.push((name.to_string(), width, data));
+        self
+    }
+
+    /// The column `name`, as integers, with `width` values per row.
+    pub fn u64s(&self, name: &str, width: usize) -> Result<&[u64], String> {
+        match self.find(name, width)? {
+            Column::U64(v) => Ok(v),
+            Column::F64(_) => Err(format!(
+                "dataset /{}/{name} holds floats, integers expected",
+                self.name
+            )),
+        }
+    }
+
+    /// The column `name`, as floats, with `width` values per row.
+    pub fn f64s(&self, name: &str, width: usize) -> Result<&[f64], String> {
+        match self.find(name, width)? {
+            Column::F64(v) => Ok(v),
+            Column::U64(_) => Err(format!(
+                "dataset /{}/{name} holds integers, floats expected",
+                self.name
+            )),
+        }
+    }
+
+    fn find(&self, name: &str, width: usize) -> Result<&Column, String> {
+        let (_, w, c) = self
+            .cols
+            .iter()
+            .find(|c| c.0 == name)
+            .ok_or_else(|| format!("dataset /{}/{name} is missing", self.name))?;
+        if *w != width || c.len() != width * self.rows {
+            return Err(format!(
+                "dataset /{}/{name} has {} values, {} rows of {width} expected",
+                self.name,
+                c.len(),
+                self.rows
+            ));
+        }
+        Ok(c)
+    }
+}
+
 /// Which driver writes the file.
 pub enum Driver<'a> {
     /// MPI-IO with collective writes on this communicator.
@@ -213,14 +305,50 @@ pub fn partial_name(path: &Path) -> PathBuf {
 
 /// Writes a state file (collective over the driver's ranks): temporary name, then rename.
 pub fn write_state(path: &Path, s: &State, driver: Driver) -> Result<(), IoError> {
+    write_state_with(path, s, &[], driver)
+}
+
+/// Writes a state file with extra tables (a checkpoint's), collective: temporary name, then
+/// rename; the file under `path`, if any, stays whole until the new one is complete.
+pub fn write_state_with(
+    path: &Path,
+    s: &State,
+    extra: &[Table],
+    driver: Driver,
+) -> Result<(), IoError> {
     let tmp = partial_name(path);
     let rank = match &driver {
         Driver::Mpi(c) => c.rank() as u32,
         Driver::Serial => 0,
     };
-    let res = write_inner(&tmp, s, &driver, rank);
+    // Room first: an I/O error inside parallel HDF5 (a disk that fills, a file-size limit)
+    // can leave the ranks in different collective calls, so the file's size is reserved
+    // before HDF5 starts, and every rank learns whether it could be.
+    let mut bytes = estimated_bytes(s, extra);
     if let Driver::Mpi(c) = &driver {
-        c.barrier();
+        let mine = bytes;
+        c.all_reduce_into(&mine, &mut bytes, mpi::collective::SystemOperation::sum());
+    }
+    let reserved = if rank == 0 {
+        reserve(&tmp, path, bytes)
+    } else {
+        Ok(())
+    };
+    if let Driver::Mpi(c) = &driver {
+        if any_rank(c, reserved.is_err()) {
+            return Err(reserved
+                .err()
+                .unwrap_or_else(|| err(path, "rank 0 could not reserve the room for it")));
+        }
+    } else {
+        reserved?;
+    }
+    let mut res = write_inner(&tmp, s, extra, &driver, rank);
+    if let Driver::Mpi(c) = &driver {
+        // every rank learns whether all could write (none goes on alone)
+        if any_rank(c, res.is_err()) && res.is_ok() {
+            res = Err(err(&tmp, "another rank could not write its part"));
+        }
     }
     match res {
         Ok(()) => {
@@ -245,6 +373,67 @@ pub fn write_state(path: &Path, s: &State, driver: Driver) -> Result<(), IoError
     }
 }
 
+/// Whether `flag` holds on any rank (collective).
+fn any_rank(c: &SimpleCommunicator, flag: bool) -> bool {
+    let mut any = 0u8;
+    c.all_reduce_into(
+        &(flag as u8),
+        &mut any,
+        mpi::collective::SystemOperation::max(),
+    );
+    any != 0
+}
+
+/// A generous size of this rank's part of a file, bytes: its values, and the file's own
+/// structures (object headers, attributes, the input text).
+fn estimated_bytes(s: &State, extra: &[Table]) -> u64 {
+    let p = s.particles.id.len() as u64;
+    let c = s.contacts.i.len() as u64;
+    let mut values = p * 25 + c * 21;
+    let mut datasets = 30u64;
+    for t in extra {
+        for (_, w, _) in &t.cols {
+            values += (t.rows * w) as u64;
+            datasets += 1;
+        }
+    }
+    8 * values + values / 2 + 4096 * datasets + s.meta.input.len() as u64 + (256 << 10)
+}
+
+/// Reserves `bytes` on the file system of `file` (a scratch file beside it, allocated then
+/// removed): a full disk or a file-size limit is found before the file is written.
+fn reserve(tmp: &Path, file: &Path, bytes: u64) -> Result<(), IoError> {
+    use std::os::unix::io::AsRawFd;
+    let scratch = tmp.with_extension("reserve");
+    let f = std::fs::File::create(&scratch)
+        .map_err(|e| err(file, format!("cannot write in its directory: {e}")))?;
+    // SAFETY: a valid open file descriptor; posix_fallocate only allocates its blocks.
+    let rc = unsafe { libc::posix_fallocate(f.as_raw_fd(), 0, bytes as libc::off_t) };
+    drop(f);
+    let _ = std::fs::remove_file(&scratch);
+    match rc {
+        0 => Ok(()),
+        // a file system that cannot allocate ahead: its free space says
+        libc::EOPNOTSUPP | libc::EINVAL => match crate::app::restart::free_bytes(
+            file.parent().unwrap_or(Path::new(".")),
+        ) {
+            Some(free) if free < bytes => Err(err(
+                file,
+                format!("not written: it needs about {:.1} MB and its file system has {:.1} MB free", bytes as f64 / 1e6, free as f64 / 1e6),
+            )),
+            _ => Ok(()),
+        },
+        e => Err(err(
+            file,
+            format!(
+                "not written: {:.1} MB could not be reserved for it ({}); the previous file of that name, if any, is intact",
+                bytes as f64 / 1e6,
+                std::io::Error::from_raw_os_error(e)
+            ),
+        )),
+    }
+}
+
 /// Offsets of this rank's rows and the total, from every rank's count.
 fn layout(driver: &Driver, n: usize) -> (usize, usize) {
     match driver {
@@ -261,7 +450,13 @@ fn layout(driver: &Driver, n: usize) -> (usize, usize) {
     }
 }
 
-fn write_inner(tmp: &Path, s: &State, driver: &Driver, rank: u32) -> Result<(), IoError> {
+fn write_inner(
+    tmp: &Path,
+    s: &State,
+    extra: &[Table],
+    driver: &Driver,
+    rank: u32,
+) -> Result<(), IoError> {
     let e = |x: hdf5::Error| err(tmp, x);
     let file = match driver {
         Driver::Mpi(c) => {
@@ -338,6 +533,7 @@ fn write_inner(tmp: &Path, s: &State, driver: &Driver, rank: u32) -> Result<(), 
         .map_err(e)?;
 
     write_groups(&file, s, driver, rank, collective, tmp)?;
+    write_tables(&file, extra, driver, collective, tmp)?;
     file.close().map_err(e)?;
     Ok(())
 }
@@ -441,20 +637,43 @@ impl<'a> Rows<'a> {
         width: usize,
         units: &str,
     ) -> Result<(), IoError> {
-        let e = |x: hdf5::Error| err(self.file, format!("dataset {name}: {x}"));
         let shape: Vec<usize> = match width {
             1 => vec![self.tot],
             9 => vec![self.tot, 3, 3],
             w => vec![self.tot, w],
         };
+        self.create_write(name, data, shape, Some(units))
+    }
+
+    /// Creates dataset `name` of `shape` (with its units) and writes this rank's rows.
+    fn create_write<T: H5Type>(
+        &self,
+        name: &str,
+        data: &[T],
+        shape: Vec<usize>,
+        units: Option<&str>,
+    ) -> Result<(), IoError> {
+        let e = |x: hdf5::Error| err(self.file, format!("dataset {name}: {x}"));
         let ds = self
             .group
             .new_dataset::<T>()
             .shape(shape.clone())
             .create(name)
             .map_err(e)?;
-        str_attr(&ds, "units", units).map_err(e)?;
+        if let Some(u) = units {
+            str_attr(&ds, "units", u).map_err(e)?;
+        }
         collective_write(&ds, data, self.off, &shape, self.collective).map_err(e)
+    }
+
+    /// As `put`, rows of `width` values (a 2-D dataset unless the width is 1), no units.
+    fn put_shaped<T: H5Type>(&self, name: &str, data: &[T], width: usize) -> Result<(), IoError> {
+        let shape = if width == 1 {
+            vec![self.tot]
+        } else {
+            vec![self.tot, width]
+        };
+        self.create_write(name, data, shape, None)
     }
 }
 
@@ -514,6 +733,76 @@ fn collective_write<T: H5Type>(
         }
         Ok(())
     })
+}
+
+/// Writes the extra tables (collective: every rank lists the same tables and columns).
+fn write_tables(
+    file: &File,
+    tables: &[Table],
+    driver: &Driver,
+    collective: bool,
+    tmp: &Path,
+) -> Result<(), IoError> {
+    for t in tables {
+        if let Some((parent, _)) = t.name.rsplit_once('/') {
+            if !file.link_exists(parent) {
+                file.create_group(parent).map_err(|x| err(tmp, x))?;
+            }
+        }
+        let w = Rows::open(file, &t.name, t.rows, driver, collective, tmp)?;
+        for (name, width, data) in &t.cols {
+            match data {
+                Column::U64(v) => w.put_shaped(name, v, *width)?,
+                Column::F64(v) => w.put_shaped(name, v, *width)?,
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads the extra table `name` of a file (every row; serial): each dataset of the group is
+/// a column, of u64 or f64 values.
+pub fn read_table(path: &Path, name: &str) -> Result<Table, IoError> {
+    let file = File::open(path)
+        .map_err(|x| err(path, format!("cannot be opened as an HDF5 file ({x})")))?;
+    let g = file
+        .group(name)
+        .map_err(|_| err(path, format!("group /{name} is missing")))?;
+    let mut t = Table::new(name, 0);
+    let names = g.member_names().map_err(|x| err(path, x))?;
+    let mut rows: Option<usize> = None;
+    for n in names {
+        let d = g
+            .dataset(&n)
+            .map_err(|x| err(path, format!("/{name}/{n}: {x}")))?;
+        let shape = d.shape();
+        let r = shape.first().copied().unwrap_or(0);
+        let width: usize = shape[1..].iter().product::<usize>().max(1);
+        if *rows.get_or_insert(r) != r {
+            return Err(err(
+                path,
+                format!(
+                    "/{name}/{n} has {r} rows, the group's other datasets {}",
+                    rows.unwrap()
+                ),
+            ));
+        }
+        let e = |x: hdf5::Error| err(path, format!("dataset /{name}/{n}: {x}"));
+        let dt = d.dtype().map_err(e)?;
+        let data = if dt.is::<u64>() {
+            Column::U64(d.read_raw::<u64>().map_err(e)?)
+        } else if dt.is::<f64>() {
+            Column::F64(d.read_raw::<f64>().map_err(e)?)
+        } else {
+            return Err(err(
+                path,
+                format!("dataset /{name}/{n} is neither u64 nor f64"),
+            ));
+        };
+        t.cols.push((n, width, data));
+    }
+    t.rows = rows.unwrap_or(0);
+    Ok(t)
 }
 
 /// Reads a state file (any driver wrote it; read serially).

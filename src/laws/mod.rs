@@ -89,6 +89,17 @@ impl History for V3 {
     }
 }
 
+/// A flag (whether a pair touched at the last step, carried with its history).
+impl History for bool {
+    const WORDS: usize = 1;
+    fn encode(&self, out: &mut Vec<u64>) {
+        out.push(*self as u64);
+    }
+    fn decode(w: &[u64]) -> Self {
+        w[0] != 0
+    }
+}
+
 /// The history of a pair: the tangential slot's and the cohesion slot's. With both slots off
 /// it is zero-sized; with cohesion off it is the tangential history alone.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

@@ -9,6 +9,7 @@
 //!    second half kick;
 //! 6. [`Md::wall_reduce`]: exact global wall forces, servo update.
 
+pub mod checkpoint;
 pub mod kernel;
 pub mod liquid;
 
@@ -242,6 +243,10 @@ impl Stats {
 /// The history of a pair: tangential spring and liquid bridge (each `()` when its slot is off).
 pub type PairHistory<T, C> = PairHist<<T as TangentialLaw>::History, <C as CohesionLaw>::History>;
 
+/// What a rebuild carries of a pair, by id: its history and whether it touched (so that a
+/// pair that separates at the rebuild step loses its history, as at any other step).
+pub type Carry<T, C> = PairHist<PairHistory<T, C>, bool>;
+
 /// The MD system: state plus scratch memory. `C` is the cohesion slot ([`Off`]: dry).
 #[derive(Debug, Clone)]
 pub struct Md<N: NormalLaw, T: TangentialLaw, C: CohesionLaw = Off> {
@@ -303,7 +308,7 @@ pub struct Md<N: NormalLaw, T: TangentialLaw, C: CohesionLaw = Off> {
     vm: Vec<Vm>,
     x_build: Vec<V3>,
     wall_disp: f64,
-    old_pairs: Vec<((u64, u64), PairHistory<T, C>)>,
+    old_pairs: Vec<((u64, u64), Carry<T, C>)>,
     old_walls: Vec<((u64, u64), T::History)>,
     wall_acc: Vec<ExactSum>,
 }
@@ -394,6 +399,19 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     /// The first call distributes the particles: every rank may hold the whole packing, it
     /// keeps every `size`-th one and the first balance sends them to their domains.
     pub fn setup(&mut self, comm: &dyn Comm) -> Result<(), StepError> {
+        self.distribute(comm);
+        self.rebuild(comm)?;
+        self.pair_forces();
+        self.wall_forces();
+        self.gather_and_kick(false);
+        self.wall_reduce(comm);
+        Ok(())
+    }
+
+    /// The first distribution of the particles (once): every rank may hold the whole
+    /// packing; it keeps every `size`-th one, and the first balance sends them to their
+    /// domains.
+    fn distribute(&mut self, comm: &dyn Comm) {
         if !self.distributed {
             let (me, size) = (comm.rank(), comm.size());
             self.rmax = comm.max_f64(self.p.radius_range().1);
@@ -405,12 +423,6 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             self.distributed = true;
             self.balanced_at = f64::NAN;
         }
-        self.rebuild(comm)?;
-        self.pair_forces();
-        self.wall_forces();
-        self.gather_and_kick(false);
-        self.wall_reduce(comm);
-        Ok(())
     }
 
     /// One time step.
@@ -550,6 +562,19 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     /// cell, creates the ghosts, rebuilds the pair and wall lists and carries the contact
     /// histories over by id. Collective.
     pub fn rebuild(&mut self, comm: &dyn Comm) -> Result<(), StepError> {
+        self.rebuild_inner(comm, None)
+    }
+
+    /// The rebuild; with `restore`, the one that resumes a checkpoint: no liquid pass (it
+    /// ran before the checkpoint), the histories, touch flags and last forces from the
+    /// checkpoint, the lists reaching further by the displacement since the checkpoint's
+    /// last build, and that build's reference positions kept, so that the next rebuild
+    /// comes at the step it would have come without the checkpoint.
+    pub(crate) fn rebuild_inner(
+        &mut self,
+        comm: &dyn Comm,
+        restore: Option<&checkpoint::Restore<T, C>>,
+    ) -> Result<(), StepError> {
         let t = Instant::now();
         let (me, size) = (comm.rank(), comm.size());
         let local = self.check_escape().err();
@@ -559,12 +584,13 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 _ => StepError::Remote,
             });
         }
-        if C::ACTIVE {
+        if C::ACTIVE && restore.is_none() {
             self.liquid_pass(comm);
         }
         // a bond acts up to its rupture distance: the pair list and the halo reach that far
         let reach = if C::ACTIVE { self.liquid.reach } else { 0.0 };
-        let cutoff = 2.0 * self.rmax + self.skin + reach;
+        let extra = restore.map_or(0.0, |r| r.extra);
+        let cutoff = 2.0 * self.rmax + self.skin + reach + extra;
         neighbor::check_periodic_box(&self.sbox, cutoff).map_err(|e| StepError::Grid(e.0))?;
         let n_own = self.halo.n_own;
         // Save the live histories by id.
@@ -581,7 +607,11 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             }
             let h = self.pairs.hist[k];
             if h != PairHistory::<T, C>::default() {
-                self.old_pairs.push(((self.p.id[a], self.p.id[b]), h));
+                let c = PairHist {
+                    t: h,
+                    c: self.pairs.touch[k],
+                };
+                self.old_pairs.push(((self.p.id[a], self.p.id[b]), c));
             }
         }
         self.old_walls.clear();
@@ -667,18 +697,23 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             &self.p,
             &self.frame_g,
             &self.sbox,
-            self.skin + reach,
+            self.skin + reach + extra,
             n_own,
             &mut self.pairs,
         );
         let (id, pairs) = (&self.p.id, &mut self.pairs);
         let (a, b) = (&pairs.a, &pairs.b);
+        let mut carried = vec![Carry::<T, C>::default(); a.len()];
         neighbor::carry_history(
             &mut self.old_pairs,
             |k| (id[a[k] as usize], id[b[k] as usize]),
-            &mut pairs.hist,
+            &mut carried,
         );
-        neighbor::build_walls(&self.p, n_own, &self.sbox, self.skin, &mut self.wl);
+        for (k, c) in carried.iter().enumerate() {
+            pairs.hist[k] = c.t;
+            pairs.touch[k] = c.c;
+        }
+        neighbor::build_walls(&self.p, n_own, &self.sbox, self.skin + extra, &mut self.wl);
         let wl = &mut self.wl;
         let (pw, ww) = (&wl.p, &wl.wall);
         neighbor::carry_history(
@@ -691,6 +726,9 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         self.x_build.clear();
         self.x_build.extend_from_slice(&self.p.x[..n_own]);
         self.wall_disp = 0.0;
+        if let Some(r) = restore {
+            self.apply_restore(r);
+        }
         self.rebuilds += 1;
         self.timers.neighbor += t.elapsed();
         Ok(())

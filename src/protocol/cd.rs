@@ -18,12 +18,13 @@
 use std::path::Path;
 use std::time::Instant;
 
+use super::checkpoint::{at_stage_end as checkpoint_at_stage_end, Checkpointer, Due, Progress};
 use super::{
-    criteria_hold, describe_for, finish_triaxial, next_step, unconverged_detail, walls_of_stage,
-    write_on_root, Log, Next, RunError, StageReport, Triaxial, WriteFn,
+    criteria_hold, describe_for, finish_triaxial, next_step, stop_if, unconverged_detail,
+    walls_of_stage, write_on_root, Log, Next, RunError, StageReport, WriteFn,
 };
 use crate::cd::step::{Cd, StepReport};
-use crate::config::{Scene, StageKind};
+use crate::config::Scene;
 use crate::domain::Comm;
 use crate::md::Stats;
 
@@ -120,8 +121,26 @@ fn save(
     write(path, &st).map_err(RunError::Io)
 }
 
-/// Runs every stage of a CD scene on `cd`, writing state files and tables into `out_dir`.
-/// `wall_mass` is the mass of a stress-controlled wall.
+/// Writes a CD checkpoint: the state and the system's and the protocol's tables.
+fn write_checkpoint(
+    cd: &Cd,
+    scene: &Scene,
+    comm: &dyn Comm,
+    ck: &mut Checkpointer,
+    progress: &Progress,
+    stage: &str,
+    converged: bool,
+) -> Result<(), RunError> {
+    let st = cd.state(&scene.text, stage, converged, comm);
+    let mut tables = cd.checkpoint_tables(comm);
+    tables.extend(progress.tables(comm.rank() == 0, "cd"));
+    ck.write_now(&st, &tables, comm).map_err(RunError::Io)
+}
+
+/// Runs every stage of a CD scene on `cd`, writing state files and tables into `out_dir`
+/// and checkpoints by `ck`; `wall_mass` is the mass of a stress-controlled wall; `resume`:
+/// continues from a checkpoint's progress.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     cd: &mut Cd,
     scene: &Scene,
@@ -130,15 +149,29 @@ pub fn run(
     write: &WriteFn,
     log: &mut Log,
     wall_mass: f64,
+    ck: &mut Checkpointer,
+    resume: Option<Progress>,
 ) -> Result<Vec<StageReport>, RunError> {
-    let mut reports = Vec::new();
-    let mut last_pressure: Option<f64> = None;
-    let mut all_converged = true;
+    let mut resume = resume;
+    let first = resume.as_ref().map_or(0, |r| r.stage);
+    let mut reports = resume
+        .as_mut()
+        .map_or(Vec::new(), |r| std::mem::take(&mut r.reports));
+    let mut last_pressure: Option<f64> = resume.as_ref().and_then(|r| r.last_pressure);
+    let mut all_converged = resume.as_ref().is_none_or(|r| r.all_converged);
     cd.distribute(comm);
     let mut good = cd.clone();
     let d_min = smallest_diameter(cd, comm);
-    for (si, stage) in scene.stages.iter().enumerate() {
+    // the checkpoint at the end of stage si (and the stop a signal asks for)
+    let stage_end = |cd: &Cd, ck: &mut Checkpointer, log: &mut Log, progress: Progress| {
+        let name = &scene.stages[progress.stage - 1].name;
+        checkpoint_at_stage_end(ck, comm, log, cd.step, progress, |ck, p| {
+            write_checkpoint(cd, scene, comm, ck, p, name, p.all_converged)
+        })
+    };
+    for (si, stage) in scene.stages.iter().enumerate().skip(first) {
         let t0 = Instant::now();
+        let in_progress = resume.take().filter(|r| r.start.is_some());
         let Some((target, equilibrium)) = walls_of_stage(&stage.kind, &mut last_pressure) else {
             return Err(RunError::Cd(
                 "a \"wet\" stage needs capillary cohesion, which contact dynamics does not have"
@@ -146,37 +179,50 @@ pub fn run(
                 None,
             ));
         };
-        // triaxial: the two axial walls move inwards at a constant speed
-        cd.walls.imposed = [None; 6];
-        let mut triaxial = match &stage.kind {
-            StageKind::Triaxial {
-                axis,
-                strain_rate,
-                strain,
-                ..
-            } => {
-                let v = strain_rate * 0.5 * cd.sbox.len()[*axis];
-                cd.walls.imposed[2 * *axis] = Some(-v);
-                cd.walls.imposed[2 * *axis + 1] = Some(-v);
-                Some(Triaxial::new(*axis, *strain, &cd.sbox))
+        let mut table = StepTable::default();
+        let mut unconverged = 0u64;
+        let (start, mut triaxial) = match in_progress {
+            Some(r) => {
+                // the walls (imposed speeds, pressure, mass) are the checkpoint's
+                table.rows = r.text;
+                if let [steps, sweeps, un] = r.method[..] {
+                    (table.steps, table.sweeps, unconverged) = (steps, sweeps, un);
+                }
+                let start = r.start.unwrap_or(cd.step);
+                log.line(&format!(
+                    "# stage {} \"{}\" resumed from the checkpoint at step {} ({} steps done): {}",
+                    si + 1,
+                    stage.name,
+                    cd.step,
+                    cd.step - start,
+                    describe_for(stage, true)
+                ));
+                (start, r.triaxial)
             }
-            _ => None,
+            None => {
+                // triaxial: the two axial walls move inwards at a constant speed
+                cd.walls.imposed = [None; 6];
+                let triaxial = super::triaxial_start(stage, &cd.sbox).map(|(axis, v, t)| {
+                    // CD's wall velocities are along the outward normals
+                    cd.walls.imposed[2 * axis] = Some(-v);
+                    cd.walls.imposed[2 * axis + 1] = Some(-v);
+                    t
+                });
+                cd.set_walls(target, wall_mass);
+                log.line(&format!(
+                    "# stage {} \"{}\": {}",
+                    si + 1,
+                    stage.name,
+                    describe_for(stage, true)
+                ));
+                (cd.step, triaxial)
+            }
         };
-        cd.set_walls(target, wall_mass);
-        log.line(&format!(
-            "# stage {} \"{}\": {}",
-            si + 1,
-            stage.name,
-            describe_for(stage, true)
-        ));
         log.line(HEADER);
-        let start = cd.step;
         let mut converged = !equilibrium;
         let mut stats = cd.stats(comm);
         let p_ref = |s: &Stats| target.unwrap_or(s.wall_pressure);
         log.line(&log_row(cd, &stats, p_ref(&stats), d_min, 0.0));
-        let mut table = StepTable::default();
-        let mut unconverged = 0u64;
         let mut t_rate = Instant::now();
         let mut ci_rate = cd.timers.contact_iterations;
         loop {
@@ -258,6 +304,16 @@ pub fn run(
             if finished {
                 break;
             }
+            let due = ck.after_step(cd.step, comm);
+            if due != Due::No {
+                let progress = Progress {
+                    method: vec![table.steps, table.sweeps, unconverged],
+                    text: table.rows.clone(),
+                    ..Progress::during(si, start, all_converged, last_pressure, &triaxial, &reports)
+                };
+                write_checkpoint(cd, scene, comm, ck, &progress, &stage.name, all_converged)?;
+                stop_if(due, cd.step, ck, log)?;
+            }
         }
         let stats = cd.stats(comm);
         if cd.step > start && !cd.last.solve.converged {
@@ -332,6 +388,12 @@ pub fn run(
             seconds,
             stats,
         });
+        stage_end(
+            cd,
+            ck,
+            log,
+            Progress::after(si, &reports, last_pressure, all_converged),
+        )?;
     }
     let last = super::last_stage_name(scene);
     save(

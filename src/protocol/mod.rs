@@ -14,6 +14,9 @@ use crate::md::{Md, Stats, StepError};
 use crate::walls::Walls;
 
 pub mod cd;
+pub mod checkpoint;
+
+use checkpoint::{Checkpointer, Due, Progress};
 
 /// Writes a state file (collective); given by the application so that the protocol does
 /// not know about MPI.
@@ -71,6 +74,15 @@ pub enum RunError {
     Cd(String, Option<String>),
     /// An output file could not be written.
     Io(String),
+    /// A signal stopped the run after the step, the checkpoint written to the file.
+    Stopped {
+        /// The signal's number.
+        signal: usize,
+        /// The last step taken.
+        step: u64,
+        /// The checkpoint.
+        file: String,
+    },
 }
 
 impl std::fmt::Display for RunError {
@@ -81,6 +93,11 @@ impl std::fmt::Display for RunError {
             RunError::Cd(e, Some(file)) => write!(f, "{e}; the last good state is in {file}"),
             RunError::Cd(e, None) => write!(f, "{e}"),
             RunError::Io(m) => write!(f, "{m}"),
+            RunError::Stopped { signal, step, file } => write!(
+                f,
+                "stopped by {} after step {step}; the checkpoint is {file}",
+                checkpoint::signal_name(*signal)
+            ),
         }
     }
 }
@@ -299,7 +316,51 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     }
 }
 
-/// Runs every stage of the scene on `md`, writing state files into `out_dir`.
+/// Writes an MD checkpoint: the state and the system's and the protocol's tables.
+#[allow(clippy::too_many_arguments)]
+fn write_checkpoint<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &mut Md<N, T, C>,
+    scene: &Scene,
+    comm: &dyn Comm,
+    ck: &mut Checkpointer,
+    progress: &Progress,
+    stage: &str,
+    converged: bool,
+    mean_d: f64,
+) -> Result<(), RunError> {
+    let t = Instant::now();
+    let stats = md.stats(comm);
+    let st = state_of(md, scene, stage, converged, &stats, mean_d);
+    let root = comm.rank() == 0;
+    let mut tables = md.checkpoint_tables(root);
+    tables.extend(progress.tables(root, "md"));
+    let r = ck.write_now(&st, &tables, comm).map_err(RunError::Io);
+    md.timers.output += t.elapsed();
+    r
+}
+
+/// After a checkpoint asked for by `due`: the run stops if a signal asked for it.
+pub(crate) fn stop_if(
+    due: Due,
+    step: u64,
+    ck: &Checkpointer,
+    log: &mut Log,
+) -> Result<(), RunError> {
+    if let Due::Stop(signal) = due {
+        let e = RunError::Stopped {
+            signal,
+            step,
+            file: ck.path.display().to_string(),
+        };
+        log.line(&format!("# {e}"));
+        return Err(e);
+    }
+    Ok(())
+}
+
+/// Runs every stage of the scene on `md`, writing state files into `out_dir` and
+/// checkpoints by `ck`; `resume`: continues from a checkpoint's progress.
+#[allow(clippy::too_many_arguments)]
 pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     md: &mut Md<N, T, C>,
     scene: &Scene,
@@ -307,15 +368,22 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     out_dir: &Path,
     write: &WriteFn,
     log: &mut Log,
+    ck: &mut Checkpointer,
+    resume: Option<Progress>,
 ) -> Result<Vec<StageReport>, RunError> {
-    let mut reports = Vec::new();
-    let mut last_pressure: Option<f64> = None;
-    let mut all_converged = true;
+    let resumed = resume.is_some();
+    let mut resume = resume;
+    let first = resume.as_ref().map_or(0, |r| r.stage);
+    let mut reports = resume
+        .as_mut()
+        .map_or(Vec::new(), |r| std::mem::take(&mut r.reports));
+    let mut last_pressure: Option<f64> = resume.as_ref().and_then(|r| r.last_pressure);
+    let mut all_converged = resume.as_ref().is_none_or(|r| r.all_converged);
     let mut good = md.clone();
     let kn = md.normal.stiffness();
     let mean_d = mean_diameter(md, comm);
     let wet = C::ACTIVE;
-    if wet && !scene.stages.iter().any(|s| s.kind == StageKind::Wet) {
+    if wet && !resumed && !scene.stages.iter().any(|s| s.kind == StageKind::Wet) {
         // a wet scene without a "wet" stage is wet from the start
         wet_now(md, scene, comm, log, mean_d)?;
         good.clone_from(md);
@@ -333,8 +401,21 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     } else {
         HEADER.to_string()
     };
-    for (si, stage) in scene.stages.iter().enumerate() {
+    // the checkpoint at the end of stage si (and the stop a signal asks for)
+    let stage_end = |md: &mut Md<N, T, C>,
+                     ck: &mut Checkpointer,
+                     log: &mut Log,
+                     progress: Progress|
+     -> Result<(), RunError> {
+        let (step, name) = (md.step, &scene.stages[progress.stage - 1].name);
+        checkpoint::at_stage_end(ck, comm, log, step, progress, |ck, p| {
+            write_checkpoint(md, scene, comm, ck, p, name, p.all_converged, mean_d)
+        })
+    };
+    for (si, stage) in scene.stages.iter().enumerate().skip(first) {
         let t0 = Instant::now();
+        // a stage in progress at the checkpoint goes on from where it was
+        let in_progress = resume.take().and_then(|r| r.start.map(|s| (s, r.triaxial)));
         let (target, equilibrium) = match walls_of_stage(&stage.kind, &mut last_pressure) {
             Some(x) => x,
             None => {
@@ -354,36 +435,41 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                     seconds: t0.elapsed().as_secs_f64(),
                     stats: md.stats(comm),
                 });
+                stage_end(
+                    md,
+                    ck,
+                    log,
+                    Progress::after(si, &reports, last_pressure, all_converged),
+                )?;
                 continue;
             }
         };
         md.walls.target = target;
-        // triaxial: the two axial walls move inwards at a constant speed
-        let triaxial = match &stage.kind {
-            StageKind::Triaxial {
-                axis,
-                strain_rate,
-                strain,
-                ..
-            } => {
-                let l0 = md.sbox.len();
-                let v = strain_rate * 0.5 * l0[*axis];
-                md.walls.imposed[2 * *axis] = Some(v);
-                md.walls.imposed[2 * *axis + 1] = Some(-v);
-                Some(Triaxial::new(*axis, *strain, &md.sbox))
+        let (start, mut triaxial) = match in_progress {
+            Some((start, triaxial)) => {
+                // the walls' imposed speeds and servo state are the checkpoint's
+                log.line(&format!(
+                    "# stage {} \"{}\" resumed from the checkpoint at step {} ({} steps done): {}",
+                    si + 1,
+                    stage.name,
+                    md.step,
+                    md.step - start,
+                    describe(stage)
+                ));
+                (start, triaxial)
             }
-            _ => None,
+            None => {
+                let t = start_stage(md, stage, kn);
+                log.line(&format!(
+                    "# stage {} \"{}\": {}",
+                    si + 1,
+                    stage.name,
+                    describe(stage)
+                ));
+                (md.step, t)
+            }
         };
-        let mut triaxial = triaxial;
-        md.walls.update_servo(&md.sbox, kn, md.dt);
-        log.line(&format!(
-            "# stage {} \"{}\": {}",
-            si + 1,
-            stage.name,
-            describe(stage)
-        ));
         log.line(&header);
-        let start = md.step;
         let mut converged = !equilibrium;
         let mut last_stats = md.stats(comm);
         let mut t_rate = Instant::now();
@@ -477,6 +563,22 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             if finished {
                 break;
             }
+            let due = ck.after_step(md.step, comm);
+            if due != Due::No {
+                let progress =
+                    Progress::during(si, start, all_converged, last_pressure, &triaxial, &reports);
+                write_checkpoint(
+                    md,
+                    scene,
+                    comm,
+                    ck,
+                    &progress,
+                    &stage.name,
+                    all_converged,
+                    mean_d,
+                )?;
+                stop_if(due, md.step, ck, log)?;
+            }
         }
         let stats = md.stats(comm);
         if let Some(mut t) = triaxial.take() {
@@ -537,6 +639,12 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             seconds,
             stats,
         });
+        stage_end(
+            md,
+            ck,
+            log,
+            Progress::after(si, &reports, last_pressure, all_converged),
+        )?;
     }
     let last = last_stage_name(scene);
     save(
@@ -550,6 +658,44 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         mean_d,
     )?;
     Ok(reports)
+}
+
+/// What a stepping stage sets up when it starts: a triaxial stage's axial walls move
+/// inwards at a constant speed (its record returned), and the servo takes the stage's target.
+fn start_stage<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+    md: &mut Md<N, T, C>,
+    stage: &Stage,
+    kn: f64,
+) -> Option<Triaxial> {
+    let triaxial = triaxial_start(stage, &md.sbox).map(|(axis, v, t)| {
+        // MD's wall velocities are along the axis
+        md.walls.imposed[2 * axis] = Some(v);
+        md.walls.imposed[2 * axis + 1] = Some(-v);
+        t
+    });
+    md.walls.update_servo(&md.sbox, kn, md.dt);
+    triaxial
+}
+
+/// A triaxial stage's start: its axis, the inward speed of each axial wall (half the strain
+/// rate times the length along the axis), and its record from `sbox`.
+pub(crate) fn triaxial_start(
+    stage: &Stage,
+    sbox: &crate::domain::SimBox,
+) -> Option<(usize, f64, Triaxial)> {
+    match &stage.kind {
+        StageKind::Triaxial {
+            axis,
+            strain_rate,
+            strain,
+            ..
+        } => Some((
+            *axis,
+            strain_rate * 0.5 * sbox.len()[*axis],
+            Triaxial::new(*axis, *strain, sbox),
+        )),
+        _ => None,
+    }
 }
 
 /// The walls of a stepping stage: the pressure the moving walls hold (None: fixed) and

@@ -18,9 +18,49 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The launcher of the MPI library granmpi is built against (Debian: MPICH).
+/// Whether granmpi is built against Open MPI (else MPICH): asked of the MPI library this
+/// test binary is linked with, which is granmpi's own (same build, same target directory).
+pub fn open_mpi() -> bool {
+    static OPEN_MPI: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    // MPI_Get_library_version may be called before MPI_Init
+    *OPEN_MPI
+        .get_or_init(|| mpi::environment::library_version().is_ok_and(|v| v.contains("Open MPI")))
+}
+
+/// The launcher of the MPI library granmpi is built against: `GRANMPI_MPIRUN` when set
+/// (scripts/env.sh sets it with the flavour; e.g. a cluster's `mpirun`), else Debian's
+/// launcher of that library, `mpirun.openmpi` or `mpirun.mpich`. A Debian launcher of the
+/// other MPI in `GRANMPI_MPIRUN` is refused here, before any run.
 pub fn mpirun() -> &'static str {
-    "mpirun.mpich"
+    static LAUNCHER: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    LAUNCHER.get_or_init(|| {
+        let own = if open_mpi() { "mpirun.openmpi" } else { "mpirun.mpich" };
+        let other = if open_mpi() { "mpirun.mpich" } else { "mpirun.openmpi" };
+        match std::env::var("GRANMPI_MPIRUN") {
+            Ok(l) if !l.trim().is_empty() => {
+                assert!(
+                    !l.ends_with(other),
+                    "GRANMPI_MPIRUN={l}, but granmpi is built against {}: source scripts/env.sh with the matching GRANMPI_MPI (openmpi builds in target/openmpi)",
+                    if open_mpi() { "Open MPI" } else { "MPICH" }
+                );
+                l
+            }
+            _ => own.to_string(),
+        }
+    })
+}
+
+/// A command starting the launcher, with what Open MPI's needs on a small machine: more
+/// ranks than cores (the tests run 3 and 4 ranks on 2 cores) and, for root (CI), its consent.
+/// MPICH's needs nothing.
+pub fn mpirun_command() -> Command {
+    let mut cmd = Command::new(mpirun());
+    if open_mpi() {
+        cmd.env("OMPI_MCA_rmaps_base_oversubscribe", "1")
+            .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+            .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1");
+    }
+    cmd
 }
 
 /// Runs a command with a time limit (a hang is a failure, not a stuck CI).
@@ -122,7 +162,7 @@ pub static MPIRUN: std::sync::Mutex<()> = std::sync::Mutex::new(());
 pub fn granmpi(ranks: usize, threads: usize, input: &Path, out: &Path) -> Output {
     let _one = MPIRUN.lock().unwrap_or_else(|e| e.into_inner());
     run_with_timeout(
-        Command::new(mpirun())
+        mpirun_command()
             .args([
                 "-np",
                 &ranks.to_string(),

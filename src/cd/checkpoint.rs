@@ -1,0 +1,254 @@
+//! What a CD checkpoint holds of the system, and how a system resumes from it.
+//!
+//! Contact dynamics is the same bits run after run on a given number of ranks, not across
+//! rank counts (the ranks' sweeps are coupled Jacobi-wise), so a checkpoint keeps each
+//! rank's particles in that rank's order, the domains, the warm-start impulses of every
+//! contact by ids, the walls, the last step's report and the balance state: resumed on the
+//! same number of ranks, every rank starts from what it had. On another number of ranks the
+//! particles are distributed anew and the impulses still warm-start their contacts (same
+//! physics, other bits).
+
+use super::step::{Cd, CdWalls, StepReport};
+use crate::domain::decomp::Decomp;
+use crate::domain::{Comm, SimBox};
+use crate::io::h5::{Column, Table};
+use crate::md::checkpoint::{fbits, particle_table, scalar, scalar_table};
+use crate::particles::{Particles, V3};
+
+/// Particles (with the rank that owned each).
+pub const PARTICLES: &str = "checkpoint/cd_particles";
+/// Contact impulses.
+pub const CONTACTS: &str = "checkpoint/cd_contacts";
+/// Scalars (one row).
+pub const SCALARS: &str = "checkpoint/cd_scalars";
+
+fn bits3(v: &V3) -> [u64; 3] {
+    [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()]
+}
+
+fn v3(w: &[u64]) -> V3 {
+    V3::new(
+        f64::from_bits(w[0]),
+        f64::from_bits(w[1]),
+        f64::from_bits(w[2]),
+    )
+}
+
+fn opt(o: Option<f64>) -> [u64; 2] {
+    [o.is_some() as u64, o.unwrap_or(0.0).to_bits()]
+}
+
+fn unopt(w: &[u64]) -> Option<f64> {
+    (w[0] != 0).then(|| f64::from_bits(w[1]))
+}
+
+impl Cd {
+    /// This rank's share of the checkpoint tables.
+    pub fn checkpoint_tables(&self, comm: &dyn Comm) -> Vec<Table> {
+        let root = comm.rank() == 0;
+        let n = self.n_own();
+        let p = &self.p;
+        let mut t = particle_table(PARTICLES, p, n);
+        t.col("rank", 1, Column::U64(vec![comm.rank() as u64; n]));
+        let mut tables = vec![t];
+        let (mut keys, mut r) = (Vec::new(), Vec::new());
+        for (k, x) in self.keys.iter().zip(&self.r) {
+            if *x != [0.0; 3] {
+                keys.extend([k.0, k.1]);
+                r.extend(x.map(f64::to_bits));
+            }
+        }
+        let m = keys.len() / 2;
+        let mut t = Table::new(CONTACTS, m);
+        t.col("ids", 2, Column::U64(keys))
+            .col("rank", 1, Column::U64(vec![comm.rank() as u64; m]))
+            .col("impulse", 3, Column::U64(r));
+        tables.push(t);
+        let w = &self.walls;
+        let f6 = |a: &[f64; 6]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let l = &self.last;
+        tables.push(scalar_table(
+            SCALARS,
+            root,
+            &[
+                ("ranks", vec![comm.size() as u64]),
+                ("step", vec![self.step]),
+                ("time", fbits(self.time)),
+                ("dt", fbits(self.params.dt)),
+                ("box_lo", bits3(&self.sbox.lo).to_vec()),
+                ("box_hi", bits3(&self.sbox.hi).to_vec()),
+                (
+                    "periodic",
+                    self.sbox.periodic.iter().map(|&b| b as u64).collect(),
+                ),
+                ("wall_pressure", opt(w.pressure).to_vec()),
+                (
+                    "wall_imposed",
+                    w.imposed.iter().flat_map(|&o| opt(o)).collect(),
+                ),
+                ("wall_mass", fbits(w.mass)),
+                ("wall_vel", f6(&w.vel)),
+                ("wall_force", f6(&w.force)),
+                ("decomp", self.decomp.encode()),
+                (
+                    "balance",
+                    vec![
+                        self.balances,
+                        self.balanced_at().to_bits(),
+                        self.imbalance.to_bits(),
+                    ],
+                ),
+                (
+                    "last",
+                    vec![
+                        l.solve.sweeps as u64,
+                        l.solve.converged as u64,
+                        l.solve.residual.to_bits(),
+                        l.solve.change.to_bits(),
+                        l.contacts,
+                        l.active,
+                        l.active_pairs,
+                        l.max_overlap.to_bits(),
+                        l.unbalanced.to_bits(),
+                    ],
+                ),
+            ],
+        ));
+        tables
+    }
+
+    /// Resumes from a checkpoint's tables (collective). On the checkpoint's number of ranks,
+    /// each rank takes back its own particles in its own order and the domains; on another,
+    /// the particles are distributed anew. Returns whether the rank count was the same.
+    pub fn resume(
+        &mut self,
+        particles: &Table,
+        contacts: &Table,
+        scalars: &Table,
+        comm: &dyn Comm,
+    ) -> Result<bool, String> {
+        let s = |k: &str, n: usize| scalar(scalars, k, n);
+        let f = |k: &str| -> Result<f64, String> { Ok(f64::from_bits(s(k, 1)?[0])) };
+        let f6 = |k: &str| -> Result<[f64; 6], String> {
+            let v = s(k, 6)?;
+            Ok(std::array::from_fn(|i| f64::from_bits(v[i])))
+        };
+        let dt = f("dt")?;
+        if dt.to_bits() != self.params.dt.to_bits() {
+            return Err(format!(
+                "the checkpoint's dt is {dt:e}, this input's {:e}: the physics differs",
+                self.params.dt
+            ));
+        }
+        self.step = s("step", 1)?[0];
+        self.time = f("time")?;
+        let per = s("periodic", 3)?;
+        self.sbox = SimBox {
+            lo: v3(s("box_lo", 3)?),
+            hi: v3(s("box_hi", 3)?),
+            periodic: [per[0] != 0, per[1] != 0, per[2] != 0],
+        };
+        let imp = s("wall_imposed", 12)?;
+        self.walls = CdWalls {
+            pressure: unopt(s("wall_pressure", 2)?),
+            imposed: std::array::from_fn(|i| unopt(&imp[2 * i..])),
+            mass: f("wall_mass")?,
+            vel: f6("wall_vel")?,
+            force: f6("wall_force")?,
+        };
+        let l = s("last", 9)?;
+        self.last = StepReport {
+            solve: super::nlgs::Report {
+                sweeps: l[0] as usize,
+                converged: l[1] != 0,
+                residual: f64::from_bits(l[2]),
+                change: f64::from_bits(l[3]),
+            },
+            contacts: l[4],
+            active: l[5],
+            active_pairs: l[6],
+            max_overlap: f64::from_bits(l[7]),
+            unbalanced: f64::from_bits(l[8]),
+        };
+        let same = s("ranks", 1)?[0] == comm.size() as u64;
+        let me = comm.rank() as u64;
+        let mine = |t: &Table, k: usize| -> Result<bool, String> {
+            Ok(!same || t.u64s("rank", 1)?[k] == me)
+        };
+        // the particles (this rank's, in its order, or every one)
+        let id = particles.u64s("id", 1)?;
+        let (rad, den) = (particles.u64s("radius", 1)?, particles.u64s("density", 1)?);
+        let (x, v, w) = (
+            particles.u64s("x", 3)?,
+            particles.u64s("v", 3)?,
+            particles.u64s("w", 3)?,
+        );
+        let mut p = Particles::default();
+        for k in 0..particles.rows {
+            let (r, rho) = (f64::from_bits(rad[k]), f64::from_bits(den[k]));
+            let (xk, vk, wk) = (v3(&x[3 * k..]), v3(&v[3 * k..]), v3(&w[3 * k..]));
+            if !(r.is_finite() && r > 0.0 && rho.is_finite() && rho > 0.0)
+                || [xk, vk, wk]
+                    .iter()
+                    .any(|q| !q.iter().all(|c| c.is_finite()))
+            {
+                return Err(format!(
+                    "particle {} (row {k} of /{PARTICLES}) has a non-finite or non-positive value",
+                    id[k]
+                ));
+            }
+            if !mine(particles, k)? {
+                continue;
+            }
+            let i = p.len();
+            p.push(id[k], r, rho, xk);
+            p.v[i] = vk;
+            p.w[i] = wk;
+        }
+        let ids = contacts.u64s("ids", 2)?;
+        let imp = contacts.u64s("impulse", 3)?;
+        let mut carried: Vec<((u64, u64), [f64; 3])> = Vec::new();
+        for k in 0..contacts.rows {
+            if mine(contacts, k)? {
+                carried.push((
+                    (ids[2 * k], ids[2 * k + 1]),
+                    std::array::from_fn(|q| f64::from_bits(imp[3 * k + q])),
+                ));
+            }
+        }
+        carried.sort_unstable_by_key(|e| e.0);
+        carried.dedup_by_key(|e| e.0);
+        self.keys = carried.iter().map(|e| e.0).collect();
+        self.r = carried.iter().map(|e| e.1).collect();
+        self.contacts.clear();
+        self.p = p;
+        self.halo = Default::default();
+        self.halo.n_own = self.p.len();
+        if same {
+            let d = Decomp::decode(decomp_words(scalars)?)?;
+            if d.parts() != comm.size() {
+                return Err(format!(
+                    "the checkpoint's decomposition has {} domains for {} ranks",
+                    d.parts(),
+                    comm.size()
+                ));
+            }
+            let b = s("balance", 3)?;
+            self.restore_balance(d, b[0], f64::from_bits(b[1]), f64::from_bits(b[2]), comm);
+        } else {
+            self.redistribute(comm);
+        }
+        Ok(same)
+    }
+}
+
+/// The decomposition's words (a column of any width).
+fn decomp_words(t: &Table) -> Result<&[u64], String> {
+    let w = t
+        .cols
+        .iter()
+        .find(|c| c.0 == "decomp")
+        .map(|c| c.1)
+        .ok_or_else(|| format!("dataset /{}/decomp is missing", t.name))?;
+    scalar(t, "decomp", w)
+}
