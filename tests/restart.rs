@@ -282,16 +282,17 @@ fn a_signal_stops_a_two_rank_run_with_a_checkpoint_and_the_restart_ends_the_same
         .success());
     let o = child.wait_with_output().unwrap();
     drop(_one);
-    // every rank exits with 5; MPICH's launcher passes it on, Open MPI's (4.1) reports a
-    // job it signalled as 1 whatever its ranks' status
-    let want = if open_mpi() { 1 } else { 5 };
-    assert_eq!(
-        o.status.code(),
-        Some(want),
-        "{}\n{}",
+    // every rank exits with 5 (granmpi's message says so, checked below); the launchers do not
+    // always pass it on after forwarding a signal: MPICH's (4.0) reports 5 or sometimes 0,
+    // Open MPI's (4.1) 1 (the job scripts read granmpi's last log line instead)
+    assert!(
+        matches!(o.status.code(), Some(5) | Some(0) | Some(1)),
+        "{:?}\n{}\n{}",
+        o.status,
         text(&o.stdout),
         text(&o.stderr)
     );
+    assert!(text(&o.stderr).contains("(exit status 5)"), "{}", text(&o.stderr));
     let err = text(&o.stderr);
     assert!(
         err.contains("stopped by SIGTERM")
