@@ -701,6 +701,7 @@ impl combos::WithLaws for Job<'_> {
                     md.imbalance,
                     out_dir.join("final.h5").display()
                 ));
+                log.line(&ck.summary());
                 if reports.iter().any(|r| !r.converged) {
                     log.line("# WARNING: at least one stage did not converge (see above); the files say converged = 0");
                 }

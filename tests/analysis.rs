@@ -241,7 +241,10 @@ fn files_that_are_not_granmpi_results_get_a_clear_error() {
     // HDF5, but not written by granmpi
     let other = dir.path().join("other.h5");
     {
-        let f = hdf5::File::create(&other).unwrap();
+        let f = hdf5::File::with_options()
+            .with_fapl(|p| p.libver_v18())
+            .create(&other)
+            .unwrap();
         f.new_dataset::<f64>().shape(3).create("x").unwrap();
     }
     refused(

@@ -6,6 +6,7 @@
 //! Runs of 3 and 4 ranks oversubscribe a 2-core machine: granmpi then waits politely
 //! (test and yield) instead of spinning, so they stay fast enough for the suite.
 
+use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
@@ -252,7 +253,14 @@ fn a_bad_input_under_two_ranks_gives_one_message_and_exit_2() {
 
 /// A scene that fails at run time on one rank: every rank stops, one message, exit 3,
 /// the last good state written by all ranks together.
-fn fails_on_one_rank(csv: &str, boundary: &str, extra: &str, expect: &str) {
+/// Runs a scene that fails on one of two ranks; returns its `last_good.h5` (in the
+/// returned directory).
+fn fails_on_one_rank(
+    csv: &str,
+    boundary: &str,
+    extra: &str,
+    expect: &str,
+) -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let box_ = format!("boundary = {boundary}\nlo = [0.0, 0.0, 0.0]\nhi = [0.01, 0.01, 0.01]");
     let input = scene(dir.path(), csv, extra, &box_, 5000);
@@ -262,10 +270,18 @@ fn fails_on_one_rank(csv: &str, boundary: &str, extra: &str, expect: &str) {
     assert_eq!(o.status.code(), Some(3), "{e}");
     assert_eq!(e.matches("granmpi: error:").count(), 1, "one message: {e}");
     assert!(e.contains(expect), "{e}");
-    assert!(out.join("last_good.h5").exists());
     assert!(!out.join("final.h5").exists());
-    let good = h5::read_state(&out.join("last_good.h5")).unwrap();
-    assert_eq!(good.particles.id.len(), csv.lines().count() - 1);
+    // the last good state, whole, with every particle
+    let good = out.join("last_good.h5");
+    let f = hdf5::File::open(&good).unwrap();
+    let ids = f
+        .dataset("particles/id")
+        .unwrap()
+        .read_raw::<u64>()
+        .unwrap();
+    assert_eq!(ids.len(), csv.lines().count() - 1);
+    drop(f);
+    (dir, good)
 }
 
 #[test]
@@ -281,11 +297,18 @@ fn a_particle_escaping_on_one_rank_stops_every_rank() {
         ));
     }
     csv.push_str("11,0.0004,2600,0.009,0.008,0.005,50,0,0,0,0,0\n");
-    fails_on_one_rank(
+    let (_dir, good) = fails_on_one_rank(
         &csv,
         r#"["walls", "walls", "walls"]"#,
         "",
         "particle 11 escaped through wall 1 (x hi)",
+    );
+    let s = h5::read_state(&good).unwrap();
+    assert_eq!(s.particles.id.len(), 11);
+    assert!(
+        s.meta.stage.contains("particle 11 escaped"),
+        "{}",
+        s.meta.stage
     );
 }
 
@@ -293,11 +316,18 @@ fn a_particle_escaping_on_one_rank_stops_every_rank() {
 fn a_non_finite_force_on_one_rank_stops_every_rank() {
     let csv =
         "id,radius,density,x,y,z\n1,0.001,2600,0.005,0.005,0.005\n2,0.001,2600,0.005,0.005,0.005\n";
-    fails_on_one_rank(
+    let (_dir, good) = fails_on_one_rank(
         csv,
         r#"["periodic", "periodic", "periodic"]"#,
         "max_overlap = 10.0",
         "non-finite force or velocity at step",
+    );
+    // the two centres coincide: the state before the step has no contact normal, and its
+    // stresses are NaN; the reader says so (the file is whole: h5dump shows it)
+    let e = h5::read_state(&good).unwrap_err().to_string();
+    assert!(
+        e.contains("dataset /particles/stress") && e.contains("holds NaN"),
+        "{e}"
     );
 }
 

@@ -198,6 +198,36 @@ fn diameter_negative() {
     );
 }
 
+/// Found by tests/fuzz.rs: the generator's cell count overflowed (a panic).
+#[test]
+fn d_max_huge_overflows_the_box() {
+    refused(
+        "d_max_huge.in",
+        Expect {
+            line: Some(9),
+            key: Some("particles.d_max"),
+            says: &[
+                "1e300 m is too large",
+                "beyond the range of double precision",
+                "allowed: count × π d_max³ / (6 solid_fraction) below 1.8e308 m³",
+            ],
+        },
+    );
+}
+
+/// Found by tests/fuzz.rs: NaN diameters, refused late under the wrong key.
+#[test]
+fn d_min_tiny_has_no_volume() {
+    refused(
+        "d_min_tiny.in",
+        Expect {
+            line: Some(9),
+            key: Some("particles.d_min"),
+            says: &["1e-200 m is too small", "allowed: at least 1.6e-102 m"],
+        },
+    );
+}
+
 #[test]
 fn d_max_below_d_min() {
     refused(

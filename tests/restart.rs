@@ -292,7 +292,11 @@ fn a_signal_stops_a_two_rank_run_with_a_checkpoint_and_the_restart_ends_the_same
         text(&o.stdout),
         text(&o.stderr)
     );
-    assert!(text(&o.stderr).contains("(exit status 5)"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("(exit status 5)"),
+        "{}",
+        text(&o.stderr)
+    );
     let err = text(&o.stderr);
     assert!(
         err.contains("stopped by SIGTERM")
@@ -385,8 +389,10 @@ fn check_restart(input: &Path, file: &Path) -> Output {
     )
 }
 
-/// Overwrites value `k` of dataset `name` (u64 words) in a copy of `src`.
-fn patched(src: &Path, dst: &Path, name: &str, k: usize, value: u64) {
+/// Overwrites value `k` of dataset `name` (u64 words) in a copy of `src`; with `resum`, the
+/// dataset's checksum is made again (as if a faulty writer had written the value),
+/// otherwise the data no longer match it (as if damaged on disk).
+fn patched(src: &Path, dst: &Path, name: &str, k: usize, value: u64, resum: bool) {
     std::fs::copy(src, dst).unwrap();
     let f = hdf5::File::open_rw(dst).unwrap();
     let d = f.dataset(name).unwrap();
@@ -395,6 +401,11 @@ fn patched(src: &Path, dst: &Path, name: &str, k: usize, value: u64) {
     let shape = d.shape();
     d.write_raw(&v).unwrap();
     assert_eq!(d.shape(), shape);
+    if resum {
+        let width = shape[1..].iter().product();
+        let sum = h5::rows_checksum(&v, width, 0);
+        d.attr(h5::CHECKSUM).unwrap().write_scalar(&sum).unwrap();
+    }
 }
 
 #[test]
@@ -419,19 +430,24 @@ fn a_damaged_or_foreign_checkpoint_is_refused_with_the_file_and_what_is_wrong() 
         assert!(!e.contains("panicked"), "{e}");
     };
     let d = dir.path();
-    // NaN inside: a velocity
+    // NaN inside: a velocity, written so (its checksum matches) or damaged on disk
     let nan = d.join("nan.h5");
-    patched(
-        &good,
-        &nan,
-        "checkpoint/md_particles/v",
-        4,
-        f64::NAN.to_bits(),
-    );
+    let v = "checkpoint/md_particles/v";
+    patched(&good, &nan, v, 4, f64::NAN.to_bits(), true);
     refused(&nan, &["non-finite", "md_particles"]);
+    patched(&good, &nan, v, 4, f64::NAN.to_bits(), false);
+    refused(&nan, &[v, "do not match their checksum"]);
+    // a history word changed by one bit: still a plausible value, refused by the checksum
+    let bit = d.join("bit.h5");
+    let h = "checkpoint/md_pairs/history_touch";
+    let f = hdf5::File::open(&good).unwrap();
+    let w = f.dataset(h).unwrap().read_raw::<u64>().unwrap()[0];
+    drop(f);
+    patched(&good, &bit, h, 0, w ^ 1, false);
+    refused(&bit, &[h, "do not match their checksum"]);
     // another format version
     let ver = d.join("version.h5");
-    patched(&good, &ver, "checkpoint/progress/format", 0, 99);
+    patched(&good, &ver, "checkpoint/progress/format", 0, 99, true);
     refused(&ver, &["checkpoint format 99", "reads format 1"]);
     // a dataset missing
     let miss = d.join("missing.h5");
@@ -467,7 +483,7 @@ fn a_damaged_or_foreign_checkpoint_is_refused_with_the_file_and_what_is_wrong() 
         .shape(4)
         .create("x")
         .unwrap();
-    refused(&foreign, &[]);
+    refused(&foreign, &["HDF5 superblock version 0"]);
     let txt = d.join("text.h5");
     std::fs::write(&txt, "not hdf5\n").unwrap();
     refused(&txt, &[]);

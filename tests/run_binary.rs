@@ -82,13 +82,7 @@ fn quick_s5_runs_under_mpirun_and_writes_a_complete_hdf5_file() {
     for g in ["particles", "contacts"] {
         let grp = file.group(g).unwrap();
         for name in grp.member_names().unwrap() {
-            let u = grp
-                .dataset(&name)
-                .unwrap()
-                .attr("units")
-                .unwrap()
-                .read_scalar::<hdf5::types::VarLenUnicode>()
-                .unwrap();
+            let u = h5::read_str_attr(&grp.dataset(&name).unwrap(), "units", u64::MAX).unwrap();
             assert!(!u.is_empty(), "{g}/{name} has empty units");
         }
     }

@@ -100,6 +100,16 @@ pub fn pdf_figure(
         y0 = 0.0;
         y1 *= 1.1;
     }
+    // finite ranges (values near the end of double precision, from a strange file, would
+    // overflow the padding, and plotters' tick search never ends on an infinite axis)
+    let fin = |v: f64| v.clamp(-f64::MAX, f64::MAX);
+    (x0, x1, y0, y1) = (fin(x0), fin(x1), fin(y0), fin(y1));
+    if !(x1 > x0) {
+        (x0, x1) = if log.0 { (1e-3, 1.0) } else { (0.0, 1.0) };
+    }
+    if !(y1 > y0) || (log.1 && !(y0 > 0.0)) {
+        (y0, y1) = (1e-3, 1.0);
+    }
     let svg = stem.with_extension("svg");
     let png = stem.with_extension("png");
     let size = (900u32, 620u32);
@@ -238,10 +248,23 @@ fn slab(s: &Sample) -> (f64, f64) {
 fn window(s: &Sample) -> ((f64, f64), (f64, f64), (u32, u32)) {
     let (lo, hi) = s.extent();
     let pad = 0.5 * s.mean_diameter();
-    let (x0, x1, z0, z1) = (lo[0] - pad, hi[0] + pad, lo[2] - pad, hi[2] + pad);
+    let (mut x0, mut x1, mut z0, mut z1) = (lo[0] - pad, hi[0] + pad, lo[2] - pad, hi[2] + pad);
+    // a window beyond double precision (a sphere of a strange file): the box instead (the
+    // reader checks that it is finite)
+    let ok = |a: f64, b: f64| b > a && (b - a).is_finite();
+    if !(ok(x0, x1) && ok(z0, z1)) {
+        (x0, x1) = (s.meta.box_lo[0], s.meta.box_hi[0]);
+        (z0, z1) = (s.meta.box_lo[2], s.meta.box_hi[2]);
+    }
     let w = 900u32;
-    let h = ((w - 100) as f64 * (z1 - z0) / (x1 - x0)) as u32 + 100;
-    ((x0, x1), (z0, z1), (w, h.clamp(300, 2000)))
+    // clamped before the conversion (an extreme aspect would overflow the u32)
+    let h = ((w - 100) as f64 * (z1 - z0) / (x1 - x0)).floor() + 100.0;
+    let h = if h.is_nan() {
+        300
+    } else {
+        h.clamp(300.0, 2000.0) as u32
+    };
+    ((x0, x1), (z0, z1), (w, h))
 }
 
 /// Fig. 5: the force network in a slab 3 <d> thick about the middle of y, projected on
@@ -262,9 +285,55 @@ pub fn force_network(stem: &Path, s: &Sample) -> Result<(), String> {
         let xb = [xa[0] + l * n[0], xa[2] + l * n[2]];
         segs.push(((xa[0], xa[2]), (xb[0], xb[1]), s.fnormal[k]));
     }
+    // only the part inside the window: a far end (a long contact of a strange file) would
+    // overflow the pixel coordinates
+    let (xr, zr, _) = window(s);
+    let mut segs: Vec<Segment> = segs
+        .into_iter()
+        .filter_map(|(a, b, f)| clip_segment(a, b, xr, zr).map(|(a, b)| (a, b, f)))
+        .collect();
     // weak forces first, so the strong ones are on top
     segs.sort_by(|a, b| a.2.abs().total_cmp(&b.2.abs()));
     map_files(stem, s, &Segments { segs, fmax })
+}
+
+/// The part of segment a–b inside the rectangle xr × zr (Liang–Barsky), if any.
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    xr: (f64, f64),
+    zr: (f64, f64),
+) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dz) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0 - xr.0),
+        (dx, xr.1 - a.0),
+        (-dz, a.1 - zr.0),
+        (dz, zr.1 - a.1),
+    ] {
+        if !(p.is_finite() && q.is_finite()) {
+            return None;
+        }
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let t = q / p;
+            if p < 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+        }
+    }
+    (t0 <= t1).then(|| {
+        (
+            (a.0 + t0 * dx, a.1 + t0 * dz),
+            (a.0 + t1 * dx, a.1 + t1 * dz),
+        )
+    })
 }
 
 /// What a map draws inside its axes, on any backend.
@@ -350,7 +419,8 @@ impl MapBody for Segments {
         let green = RGBColor(20, 150, 50);
         chart
             .draw_series(self.segs.iter().map(|&(a, b, f)| {
-                let w = 1 + (5.0 * f.abs() / self.fmax.max(f64::MIN_POSITIVE)).round() as u32;
+                let w = 1
+                    + (5.0 * (f.abs() / self.fmax.max(f64::MIN_POSITIVE)).min(1.0)).round() as u32;
                 let c = if f > 0.0 { red } else { green };
                 PathElement::new(vec![a, b], c.stroke_width(w))
             }))
@@ -365,11 +435,16 @@ impl MapBody for Segments {
 pub fn pressure_slice(stem: &Path, s: &Sample) -> Result<(), String> {
     register_font();
     let (yc, _) = slab(s);
+    let (xr, zr, _) = window(s);
     let parts: Vec<(f64, f64, f64, f64)> = (0..s.n())
         .filter_map(|i| {
             let dy = s.position[i][1] - yc;
             let r = s.radius[i];
-            (dy.abs() < r).then(|| {
+            // centres outside the window (when it is the box: a strange file) are left out:
+            // they would overflow the pixel coordinates
+            let (x, z) = (s.position[i][0], s.position[i][2]);
+            let inside = x >= xr.0 && x <= xr.1 && z >= zr.0 && z <= zr.1;
+            (inside && dy.abs() < r).then(|| {
                 (
                     s.position[i][0],
                     s.position[i][2],
@@ -398,7 +473,8 @@ impl MapBody for Discs {
         let red = RGBColor(205, 40, 40);
         let blue = RGBColor(40, 80, 200);
         let grey = RGBColor(170, 170, 170);
-        let radius = |r: f64| ((r * px).round() as i32).max(1);
+        // at most a few image widths (a huge sphere of a strange file)
+        let radius = |r: f64| ((r * px).round().min(4.0 * w as f64) as i32).max(1);
         chart
             .draw_series(self.parts.iter().map(|&(x, z, r, p)| {
                 let c = if p > 0.0 {
@@ -417,6 +493,26 @@ impl MapBody for Discs {
             }))
             .map_err(e2s)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod clip_tests {
+    use super::clip_segment;
+
+    #[test]
+    fn a_segment_is_clipped_to_the_window() {
+        let w = ((0.0, 1.0), (0.0, 1.0));
+        assert_eq!(
+            clip_segment((0.5, 0.5), (0.6, 0.5), w.0, w.1),
+            Some(((0.5, 0.5), (0.6, 0.5)))
+        );
+        // far out: cut at the border
+        let (a, b) = clip_segment((0.5, 0.5), (1e9, 0.5), w.0, w.1).unwrap();
+        assert_eq!(a, (0.5, 0.5));
+        assert!((b.0 - 1.0).abs() < 1e-12 && b.1 == 0.5);
+        // outside entirely
+        assert_eq!(clip_segment((2.0, 2.0), (3.0, 2.0), w.0, w.1), None);
     }
 }
 

@@ -195,13 +195,22 @@ impl Sample {
             };
             let nrm = contacts.normal[c];
             let l = s.radius[a] + s.radius[b] + contacts.gap[c];
-            let mshift: [i32; 3] = std::array::from_fn(|ax| {
+            let mf: [f64; 3] = std::array::from_fn(|ax| {
                 if s.meta.periodic[ax] && len[ax] > 0.0 {
-                    ((s.position[a][ax] + l * nrm[ax] - s.position[b][ax]) / len[ax]).round() as i32
+                    ((s.position[a][ax] + l * nrm[ax] - s.position[b][ax]) / len[ax]).round()
                 } else {
-                    0
+                    0.0
                 }
             });
+            // a contact joins neighbouring images (the box holds three cut-offs): a file
+            // where it spans more is not a state granmpi wrote
+            if let Some(ax) = (0..3).find(|&ax| !(mf[ax].abs() <= 1.0)) {
+                return Err(bad(format!(
+                    "contact row {c} (particles {} and {j}) spans {:e} box lengths along axis {ax}; a contact joins neighbouring periodic images (at most 1)",
+                    contacts.i[c], mf[ax]
+                )));
+            }
+            let mshift = mf.map(|m| m as i32);
             s.edges.push(Edge { a, b, m: mshift });
             s.fnormal.push(contacts.fnormal[c]);
             s.normal.push(nrm);

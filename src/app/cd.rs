@@ -245,6 +245,7 @@ pub fn run(
                 cd.imbalance,
                 out_dir.join("final.h5").display()
             ));
+            log.line(&ck.summary());
             if reports.iter().any(|r| !r.converged) {
                 log.line("# WARNING: at least one stage did not converge (see above); the files say converged = 0");
             }

@@ -690,6 +690,21 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
                 format!("{nu} is too dense for a random loose packing (random sequential addition reaches about 0.35); allowed: (0, 0.4]"),
             ));
         }
+        // every sphere's volume and the box's must be ordinary double-precision numbers
+        let sphere = |d: f64| std::f64::consts::PI / 6.0 * d * d * d;
+        if !(sphere(d_min) >= f64::MIN_POSITIVE) {
+            return Err(c.err(
+                "particles.d_min",
+                format!("{d_min:e} m is too small: the volume of such a sphere is not representable in double precision; allowed: at least 1.6e-102 m (diameters are in m, e.g. 1e-3)"),
+            ));
+        }
+        let box_volume = count as f64 * sphere(d_max) / nu;
+        if !box_volume.is_finite() {
+            return Err(c.err(
+                "particles.d_max",
+                format!("{d_max:e} m is too large: the box of {count} such spheres at solid fraction {nu} is beyond the range of double precision ({box_volume:e} m³); allowed: count × π d_max³ / (6 solid_fraction) below 1.8e308 m³ (diameters are in m, e.g. 1e-3)"),
+            ));
+        }
         let distribution = match p.distribution.as_str() {
             "uniform" => SizeDistribution::Uniform,
             "uniform_volume" => SizeDistribution::UniformVolume,

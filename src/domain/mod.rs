@@ -96,6 +96,19 @@ pub trait Comm {
         let send = vec![x.to_vec(); self.size()];
         self.all_to_all(&send)
     }
+    /// Rank `from`'s `text`, on every rank (collective; for short texts: a word a byte).
+    fn text_from(&self, text: &str, from: usize) -> String {
+        if self.size() == 1 {
+            return text.to_string();
+        }
+        let words: Vec<u64> = text.bytes().map(u64::from).collect();
+        let all = self.all_gather(&words);
+        let bytes: Vec<u8> = all
+            .get(from)
+            .map(|w| w.iter().map(|&b| b as u8).collect())
+            .unwrap_or_default();
+        String::from_utf8_lossy(&bytes).into_owned()
+    }
     /// The lowest rank where `flag` holds, if any (collective).
     fn first_rank_with(&self, flag: bool) -> Option<usize> {
         let v = self.max_f64(if flag {

@@ -150,6 +150,7 @@ impl CellGrid {
             (V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY)),
             |(a, b), x| (a.inf(x), b.sup(x)),
         );
+        let mut exts = [0.0f64; 3];
         for k in 0..3 {
             let (lo, hi) = if wrap[k] {
                 (sbox.lo[k], sbox.hi[k])
@@ -176,6 +177,23 @@ impl CellGrid {
             self.n[k] = n;
             self.lo[k] = lo;
             self.inv[k] = n as f64 / ext;
+            exts[k] = ext;
+        }
+        // At most about four cells per position: a few particles spread over a huge box
+        // would get up to 1024³ cells (gigabytes, and a sweep over them at each rebuild).
+        // Coarser cells find the same pairs (and the pair list is sorted); a wrapping axis
+        // keeps three cells. A dense packing has fewer cells than particles: no change.
+        let cap = (4 * y.len()).max(64);
+        while self.n[0] * self.n[1] * self.n[2] > cap {
+            let min = |k: usize| if wrap[k] { 3 } else { 1 };
+            let Some(k) = (0..3)
+                .filter(|&k| self.n[k] > min(k))
+                .max_by_key(|&k| self.n[k])
+            else {
+                break;
+            };
+            self.n[k] = (self.n[k] / 2).max(min(k));
+            self.inv[k] = self.n[k] as f64 / exts[k];
         }
         self.wrap = wrap;
         Ok(())
@@ -554,6 +572,33 @@ mod tests {
             p.push(id, r, 1.0, x);
         }
         (p, sbox)
+    }
+
+    #[test]
+    fn a_few_particles_far_apart_get_a_small_grid() {
+        // two spheres 1e10 m apart: the grid once had 1024³ cells (8 GB, a minute per
+        // rebuild); it has at most 64 now, and finds the same (no) pairs
+        let mut p = Particles::default();
+        p.push(1, 1e-3, 2600.0, V3::zeros());
+        p.push(2, 1e-3, 2600.0, V3::repeat(1e10));
+        p.push(3, 1e-3, 2600.0, V3::new(1.5e-3, 0.0, 0.0));
+        let sbox = SimBox {
+            lo: V3::repeat(-1.0),
+            hi: V3::repeat(1e10 + 1.0),
+            periodic: [false; 3],
+        };
+        let mut grid = CellGrid::default();
+        grid.setup(&sbox, [false; 3], 2.2e-3, &p.x).unwrap();
+        assert!(grid.cells() <= 64, "{} cells", grid.cells());
+        assert_eq!(cell_list(p, &sbox, 2e-4), vec![(1, 3)]);
+        // a wrapping axis keeps at least three cells
+        let sbox = SimBox {
+            lo: V3::zeros(),
+            hi: V3::new(1e6, 1e6, 3.5),
+            periodic: [true; 3],
+        };
+        grid.setup(&sbox, [true; 3], 1.0, &[V3::zeros()]).unwrap();
+        assert!(grid.cells() <= 64 && grid.n[2] == 3, "{:?}", grid.n);
     }
 
     fn cell_list(p: Particles, sbox: &SimBox, skin: f64) -> Vec<(u64, u64)> {

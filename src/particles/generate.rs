@@ -71,6 +71,12 @@ pub fn generate(spec: &GenSpec) -> Result<(Particles, V3, V3), GenerateError> {
     let scale = (volume / (a[0] * a[1] * a[2])).cbrt();
     let len = V3::new(a[0] * scale, a[1] * scale, a[2] * scale);
     let dmax = d.iter().copied().fold(0.0, f64::max);
+    if !(vs.is_finite() && vs > 0.0 && (0..3).all(|k| len[k].is_finite() && len[k] > 0.0)) {
+        return Err(GenerateError(format!(
+            "the box of the generated packing cannot be represented: {} spheres of diameters in [{:e}, {:e}] m at solid fraction {} give a solid volume of {vs:e} m³ and box sides {:e} x {:e} x {:e} m (beyond the range of double precision); give the diameters in m, e.g. 1e-3",
+            spec.count, spec.d_min, spec.d_max, spec.solid_fraction, len[0], len[1], len[2]
+        )));
+    }
     for k in 0..3 {
         if len[k] < 2.0 * dmax {
             return Err(GenerateError(format!(
@@ -83,8 +89,17 @@ pub fn generate(spec: &GenSpec) -> Result<(Particles, V3, V3), GenerateError> {
     // Placement order: largest first (stable by id).
     let mut order: Vec<usize> = (0..spec.count).collect();
     order.sort_by(|&i, &j| d[j].total_cmp(&d[i]).then(i.cmp(&j)));
-    // Cell grid of size dmax over the box.
-    let nc = [0, 1, 2].map(|k| ((len[k] / dmax).floor() as usize).max(1));
+    // Cell grid of size dmax over the box, at most about 8 cells per particle: a sparse
+    // box (a small solid fraction) gets larger cells, which finds the same overlaps.
+    let mut ncf = [0, 1, 2].map(|k| (len[k] / dmax).floor().max(1.0));
+    let cap = (8.0 * spec.count as f64).max(64.0);
+    while ncf[0] * ncf[1] * ncf[2] > cap {
+        let k = (0..3)
+            .max_by(|&a, &b| ncf[a].total_cmp(&ncf[b]))
+            .unwrap_or(0);
+        ncf[k] = (ncf[k] / 2.0).floor().max(1.0);
+    }
+    let nc = ncf.map(|n| n as usize);
     let cell = [0, 1, 2].map(|k| len[k] / nc[k] as f64);
     let mut cells: Vec<Vec<usize>> = vec![Vec::new(); nc[0] * nc[1] * nc[2]];
     let mut pos = vec![V3::zeros(); spec.count];
@@ -151,6 +166,24 @@ mod tests {
             solid_fraction: 0.3,
             aspect: [1.0, 1.0, 1.0],
         }
+    }
+
+    #[test]
+    fn a_sparse_or_unrepresentable_box_is_handled() {
+        // solid fraction 1e-9: a box of 1e12 particle volumes, which once asked for a
+        // cell grid of 4.5 TB; the grid is coarsened and the packing placed
+        let mut s = spec(3);
+        s.count = 50;
+        s.solid_fraction = 1e-9;
+        let (p, lo, hi) = generate(&s).unwrap();
+        let nu = p.solid_volume() / (hi - lo).product();
+        assert!((nu / 1e-9 - 1.0).abs() < 1e-6, "solid fraction {nu}");
+        // diameters of 1e300 m: a box beyond double precision, refused (was an overflow)
+        let mut s = spec(3);
+        s.d_min = 1e300;
+        s.d_max = 1e300;
+        let e = generate(&s).unwrap_err();
+        assert!(e.0.contains("cannot be represented"), "{}", e.0);
     }
 
     #[test]

@@ -414,6 +414,10 @@ pub struct Checkpointer<'a> {
     last: Instant,
     /// Checkpoints written.
     pub written: u64,
+    /// The time spent writing them.
+    pub spent: Duration,
+    /// The size of the last one, bytes.
+    pub bytes: u64,
 }
 
 impl<'a> Checkpointer<'a> {
@@ -431,6 +435,8 @@ impl<'a> Checkpointer<'a> {
             poll: poll.max(1),
             last: Instant::now(),
             written: 0,
+            spent: Duration::ZERO,
+            bytes: 0,
         }
     }
 
@@ -480,6 +486,7 @@ impl<'a> Checkpointer<'a> {
         tables: &[Table],
         comm: &dyn Comm,
     ) -> Result<(), String> {
+        let t0 = Instant::now();
         if self.policy.keep {
             let kept = self
                 .path
@@ -501,8 +508,25 @@ impl<'a> Checkpointer<'a> {
         } else {
             (self.write)(&self.path, state, tables)?;
         }
+        self.spent += t0.elapsed();
+        self.bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
         self.last = Instant::now();
         self.written += 1;
         Ok(())
+    }
+
+    /// The log's closing line on the checkpoints written (rank 0's clock).
+    pub fn summary(&self) -> String {
+        if self.written == 0 {
+            return "# checkpoints: none written".into();
+        }
+        let s = self.spent.as_secs_f64();
+        format!(
+            "# checkpoints: {} written in {s:.3} s ({:.3} s each), the last {:.2} MB: {}",
+            self.written,
+            s / self.written as f64,
+            self.bytes as f64 / 1e6,
+            self.path.display()
+        )
     }
 }

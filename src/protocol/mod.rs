@@ -494,10 +494,16 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             if let Err(e) = md.step(comm) {
                 let file = out_dir.join("last_good.h5");
                 let gs = good.stats(comm);
+                // the reason the lowest rank that failed gives (the others only know that
+                // another rank did): the same text in the file on every rank
+                let from = comm
+                    .first_rank_with(!matches!(e, crate::md::StepError::Remote))
+                    .unwrap_or(0);
+                let why = comm.text_from(&e.to_string(), from);
                 let st = state_of(
                     &good,
                     scene,
-                    &format!("last good state before: {e}"),
+                    &format!("last good state before: {why}"),
                     false,
                     &gs,
                     mean_d,
