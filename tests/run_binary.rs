@@ -193,6 +193,11 @@ fn the_same_input_twice_gives_byte_identical_files_and_periodic_states_are_writt
     let input = scene(dir.path(), csv, "", WALLED, 3000);
     let mut files = Vec::new();
     for k in 0..2 {
+        if k > 0 {
+            // in another second of the clock: nothing of the time of writing is in the file
+            // (HDF5's object times are off)
+            std::thread::sleep(Duration::from_millis(1100));
+        }
         let out = dir.path().join(format!("out{k}"));
         let o = run_with_timeout(
             Command::new(bin()).arg("--out").arg(&out).arg(&input),

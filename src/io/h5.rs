@@ -484,13 +484,17 @@ fn write_inner(
             let raw = c.as_raw();
             File::with_options()
                 .with_fapl(|p| p.mpio(raw, None).libver_v18())
+                .with_fcpl(|p| p.obj_track_times(false))
                 .create(tmp)
                 .map_err(e)?
         }
         // the 1.8 format at least: superblock v2 and object headers v2, whose checksums let
-        // the reader refuse damaged metadata (the earliest format, without them, crashed it)
+        // the reader refuse damaged metadata (the earliest format, without them, crashed it);
+        // no object times (v2 headers would hold the second of the write: the same input
+        // must give the same bytes)
         Driver::Serial => File::with_options()
             .with_fapl(|p| p.libver_v18())
+            .with_fcpl(|p| p.obj_track_times(false))
             .create(tmp)
             .map_err(e)?,
     };
@@ -719,7 +723,7 @@ impl<'a> Rows<'a> {
         collective: bool,
         tmp: &'a Path,
     ) -> Result<Self, IoError> {
-        let group = file.create_group(name).map_err(|x| err(tmp, x))?;
+        let group = new_group(file, name).map_err(|x| err(tmp, x))?;
         let (off, tot) = layout(driver, n);
         let comm = match driver {
             Driver::Mpi(c) => Some(*c),
@@ -861,6 +865,13 @@ fn collective_write<T: H5Type>(
     })
 }
 
+/// Creates group `name` without object times (the same input gives the same bytes).
+fn new_group(file: &File, name: &str) -> hdf5::Result<Group> {
+    file.create_group_builder()
+        .obj_track_times(false)
+        .create(name)
+}
+
 /// Writes the extra tables (collective: every rank lists the same tables and columns).
 fn write_tables(
     file: &File,
@@ -872,7 +883,7 @@ fn write_tables(
     for t in tables {
         if let Some((parent, _)) = t.name.rsplit_once('/') {
             if !file.link_exists(parent) {
-                file.create_group(parent).map_err(|x| err(tmp, x))?;
+                new_group(file, parent).map_err(|x| err(tmp, x))?;
             }
         }
         let w = Rows::open(file, &t.name, t.rows, driver, collective, tmp)?;
