@@ -650,12 +650,8 @@ impl combos::WithLaws for Job<'_> {
             ));
         }
         let world = &comm.world;
-        let write = |path: &Path, st: &h5::State| {
-            h5::write_state(path, st, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
-        };
-        let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
-            h5::write_state_with(path, st, t, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
-        };
+        let write = h5::Driver::Mpi(world).state_writer();
+        let write_ck = h5::Driver::Mpi(world).checkpoint_writer();
         let mut ck = crate::protocol::checkpoint::Checkpointer::new(
             scene.checkpoint.clone(),
             &out_dir,
@@ -1055,12 +1051,8 @@ pub fn run_serial(path: &Path, out_dir: &Path) -> Result<SerialRun, String> {
     if scene.method == config::Method::Cd {
         let comm = crate::domain::Serial;
         let (mut cd, wall_mass) = cd::prepare(&scene, particles, sbox);
-        let write = |path: &Path, st: &h5::State| {
-            h5::write_state(path, st, h5::Driver::Serial).map_err(|e| e.to_string())
-        };
-        let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
-            h5::write_state_with(path, st, t, h5::Driver::Serial).map_err(|e| e.to_string())
-        };
+        let write = h5::Driver::Serial.state_writer();
+        let write_ck = h5::Driver::Serial.checkpoint_writer();
         let mut ck = crate::protocol::checkpoint::Checkpointer::new(
             scene.checkpoint.clone(),
             out_dir,
@@ -1119,12 +1111,8 @@ impl combos::WithLaws for SerialJob<'_> {
             None,
         )
         .map_err(|e| e.1.unwrap_or_default())?;
-        let write = |path: &Path, st: &h5::State| {
-            h5::write_state(path, st, h5::Driver::Serial).map_err(|e| e.to_string())
-        };
-        let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
-            h5::write_state_with(path, st, t, h5::Driver::Serial).map_err(|e| e.to_string())
-        };
+        let write = h5::Driver::Serial.state_writer();
+        let write_ck = h5::Driver::Serial.checkpoint_writer();
         let mut ck = crate::protocol::checkpoint::Checkpointer::new(
             self.scene.checkpoint.clone(),
             self.out_dir,

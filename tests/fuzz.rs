@@ -1313,8 +1313,6 @@ fn analyze_never_panics_on_readable_files() {
     eprintln!("analyze: {:.1} s", t0.elapsed().as_secs_f64());
 }
 
-const CHILD_ENV: &str = "GRANMPI_TEST_FUZZ_H5_CHILD";
-
 /// Arbitrary bytes, and valid files with bytes flipped or overwritten, read as result files
 /// and packings in a child process (a crash of the HDF5 library kills the child, and the
 /// parent reports the case it was on).
@@ -1330,7 +1328,6 @@ fn hdf5_files_with_arbitrary_and_flipped_bytes_never_crash() {
             "--nocapture",
             "--test-threads=1",
         ])
-        .env(CHILD_ENV, "1")
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -1374,14 +1371,14 @@ fn hdf5_files_with_arbitrary_and_flipped_bytes_never_crash() {
     }
 }
 
+/// Run by hdf5_files_with_arbitrary_and_flipped_bytes_never_crash in a process of its own,
+/// so that a crash of the HDF5 library fails the parent with the case; run by hand
+/// (`--ignored`), it fuzzes in this process.
 #[test]
-#[ignore = "the child of hdf5_files_with_arbitrary_and_flipped_bytes_never_crash"]
+#[ignore = "the child of hdf5_files_with_arbitrary_and_flipped_bytes_never_crash, which runs it in a process of its own"]
 fn hdf5_bytes_child() {
     no_file_locks();
     use std::io::Write;
-    if std::env::var(CHILD_ENV).is_err() {
-        return;
-    }
     let dir = workdir();
     let scenes = h5_scenes(dir.path());
     let p = dir.path().join("p.h5");

@@ -327,16 +327,7 @@ fn check_restart_says_what_a_checkpoint_holds_and_a_differing_input_is_refused()
     ok(&granmpi_with(1, &input, &a, &[]), "run");
     let ck = a.join("checkpoint.h5");
     let _one = MPIRUN.lock().unwrap_or_else(|e| e.into_inner());
-    let check = |inp: &Path, file: &Path| {
-        run_with_timeout(
-            Command::new(bin())
-                .arg("check")
-                .arg(inp)
-                .arg("--restart")
-                .arg(file),
-            Duration::from_secs(60),
-        )
-    };
+    let check = check_restart;
     let o = check(&input, &ck);
     let s = ok(&o, "check --restart");
     for want in [

@@ -1,8 +1,6 @@
 //! A contact-dynamics run (method = "cd"): the CD system of a scene, `granmpi check`'s
 //! report of it, and the run with its closing figures.
 
-use std::path::Path;
-
 use super::{exit, open_output, report, Options};
 use crate::cd::step::{Cd, Params};
 use crate::config::{Scene, StageKind};
@@ -192,12 +190,8 @@ pub fn run(
         ));
     }
     let world = &comm.world;
-    let write = |path: &Path, st: &h5::State| {
-        h5::write_state(path, st, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
-    };
-    let write_ck = |path: &Path, st: &h5::State, t: &[h5::Table]| {
-        h5::write_state_with(path, st, t, h5::Driver::Mpi(world)).map_err(|e| e.to_string())
-    };
+    let write = h5::Driver::Mpi(world).state_writer();
+    let write_ck = h5::Driver::Mpi(world).checkpoint_writer();
     let mut ck = crate::protocol::checkpoint::Checkpointer::new(
         scene.checkpoint.clone(),
         &out_dir,

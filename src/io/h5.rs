@@ -301,11 +301,26 @@ impl Table {
 }
 
 /// Which driver writes the file.
+#[derive(Clone, Copy)]
 pub enum Driver<'a> {
     /// MPI-IO with collective writes on this communicator.
     Mpi(&'a SimpleCommunicator),
     /// The default serial driver (unit tests without MPI).
     Serial,
+}
+
+impl<'a> Driver<'a> {
+    /// Writes state files through this driver, errors as text (the protocol's writer).
+    pub fn state_writer(self) -> impl Fn(&Path, &State) -> Result<(), String> + 'a {
+        move |path: &Path, st: &State| write_state(path, st, self).map_err(|e| e.to_string())
+    }
+
+    /// Writes checkpoints (a state and its tables) through this driver, errors as text.
+    pub fn checkpoint_writer(self) -> impl Fn(&Path, &State, &[Table]) -> Result<(), String> + 'a {
+        move |path: &Path, st: &State, t: &[Table]| {
+            write_state_with(path, st, t, self).map_err(|e| e.to_string())
+        }
+    }
 }
 
 fn err(file: &Path, e: impl std::fmt::Display) -> IoError {

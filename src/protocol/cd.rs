@@ -153,12 +153,12 @@ pub fn run(
     resume: Option<Progress>,
 ) -> Result<Vec<StageReport>, RunError> {
     let mut resume = resume;
-    let first = resume.as_ref().map_or(0, |r| r.stage);
-    let mut reports = resume
-        .as_mut()
-        .map_or(Vec::new(), |r| std::mem::take(&mut r.reports));
-    let mut last_pressure: Option<f64> = resume.as_ref().and_then(|r| r.last_pressure);
-    let mut all_converged = resume.as_ref().is_none_or(|r| r.all_converged);
+    let super::checkpoint::Start {
+        first,
+        mut reports,
+        mut last_pressure,
+        mut all_converged,
+    } = super::checkpoint::Start::of(&mut resume);
     cd.distribute(comm);
     let mut good = cd.clone();
     let d_min = smallest_diameter(cd, comm);

@@ -59,6 +59,33 @@ pub struct Progress {
     pub text: String,
 }
 
+/// Where a run's stage loop starts: from the beginning, or from a checkpoint's progress.
+pub(crate) struct Start {
+    /// The first stage to run (the one in progress at the checkpoint, or the next).
+    pub first: usize,
+    /// The reports of the stages done.
+    pub reports: Vec<StageReport>,
+    /// The pressure of the stages before.
+    pub last_pressure: Option<f64>,
+    /// Whether every stage so far converged.
+    pub all_converged: bool,
+}
+
+impl Start {
+    /// The start of a run resumed from `resume` (its reports are taken; the rest, the stage
+    /// in progress, stays for the stage loop), or of a new run.
+    pub fn of(resume: &mut Option<Progress>) -> Self {
+        Start {
+            first: resume.as_ref().map_or(0, |r| r.stage),
+            reports: resume
+                .as_mut()
+                .map_or(Vec::new(), |r| std::mem::take(&mut r.reports)),
+            last_pressure: resume.as_ref().and_then(|r| r.last_pressure),
+            all_converged: resume.as_ref().is_none_or(|r| r.all_converged),
+        }
+    }
+}
+
 fn stats_words(s: &Stats) -> [u64; 16] {
     [
         s.n,

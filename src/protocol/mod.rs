@@ -373,12 +373,12 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
 ) -> Result<Vec<StageReport>, RunError> {
     let resumed = resume.is_some();
     let mut resume = resume;
-    let first = resume.as_ref().map_or(0, |r| r.stage);
-    let mut reports = resume
-        .as_mut()
-        .map_or(Vec::new(), |r| std::mem::take(&mut r.reports));
-    let mut last_pressure: Option<f64> = resume.as_ref().and_then(|r| r.last_pressure);
-    let mut all_converged = resume.as_ref().is_none_or(|r| r.all_converged);
+    let checkpoint::Start {
+        first,
+        mut reports,
+        mut last_pressure,
+        mut all_converged,
+    } = checkpoint::Start::of(&mut resume);
     let mut good = md.clone();
     let kn = md.normal.stiffness();
     let mean_d = mean_diameter(md, comm);
