@@ -15,7 +15,7 @@ use granmpi::app;
 use granmpi::config::{Damping, Material};
 use granmpi::domain::{Serial, SimBox};
 use granmpi::laws::linear_dashpot::LinearDashpot;
-use granmpi::laws::{NormalLaw, Off};
+use granmpi::laws::{NormalLaw, Off, Touch};
 use granmpi::md::Md;
 use granmpi::particles::{Particles, V3};
 use granmpi::walls::Walls;
@@ -44,12 +44,12 @@ fn collision(e: f64, frac: f64) -> (f64, f64, f64) {
         hi: V3::repeat(0.02),
         periodic: [true; 3],
     };
-    let walls = Walls::new(&sbox, 0.01, 1.0, 0.0);
+    let walls = Walls::new(&sbox, 0.01, 1.0, 0.0, kn);
     let mut md = Md::new(
         p,
         sbox,
         walls,
-        LinearDashpot::new(&m),
+        m.linear_dashpot(),
         Off,
         None,
         frac * tc,
@@ -61,7 +61,7 @@ fn collision(e: f64, frac: f64) -> (f64, f64, f64) {
             + 0.5 * md.p.mass[1] * md.p.v[1].norm_squared();
         let (_, _, g) = md.pair_geometry(0);
         if g < 0.0 {
-            s += md.normal.energy(-g);
+            s += md.normal.energy(&Touch { overlap: -g, ..Default::default() });
         }
         s
     };

@@ -4,8 +4,7 @@
 
 use granmpi::config::{Damping, Material};
 use granmpi::laws::coulomb_spring::CoulombSpring;
-use granmpi::laws::linear_dashpot::LinearDashpot;
-use granmpi::laws::DampingCoef;
+use granmpi::laws::{DampingCoef, Pair, Touch};
 use granmpi::md::kernel;
 use granmpi::particles::V3;
 use std::time::Instant;
@@ -19,7 +18,7 @@ fn main() {
         mu: 0.4,
         normal_clamp: false,
     };
-    let nl = LinearDashpot::new(&m);
+    let nl = m.linear_dashpot();
     let tl = CoulombSpring {
         kt: 285.7,
         damping: DampingCoef::Rate(5e3),
@@ -38,7 +37,14 @@ fn main() {
     let t = Instant::now();
     for _ in 0..reps {
         for k in 0..n {
-            let o = kernel::contact(&nl, &tl, &mut hist[k], ns[k], 1e-6, vr[k], 1e-6, 2e-6);
+            let t = Touch {
+                overlap: 1e-6,
+                pair: Pair {
+                    meff: 1e-6,
+                    reff: 0.0,
+                },
+            };
+            let o = kernel::contact(&nl, &tl, &mut hist[k], ns[k], &t, vr[k], 2e-6);
             acc += o.force + o.ntf;
         }
     }

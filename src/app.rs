@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::config::{self, InputError, PackingSource, Scene, StageKind, DT_STABILITY_FRACTION};
 use crate::domain::{mpi_comm::MpiComm, Comm, SimBox};
 use crate::io::h5;
-use crate::laws::{combos, linear_dashpot::LinearDashpot, CohesionLaw, NormalLaw, TangentialLaw};
+use crate::laws::{combos, CohesionLaw, NormalLaw, Pair, TangentialLaw};
 use crate::md::Md;
 use crate::particles::{generate, Particles, V3};
 use crate::walls::Walls;
@@ -39,20 +39,7 @@ pub struct Options {
     pub restart: Option<PathBuf>,
 }
 
-/// Exit codes.
-pub mod exit {
-    /// Success.
-    pub const OK: i32 = 0;
-    /// Bad input (file, key or value).
-    pub const BAD_INPUT: i32 = 2;
-    /// The run failed (non-finite state, escaped particle).
-    pub const RUN_FAILED: i32 = 3;
-    /// An output file could not be written.
-    pub const IO: i32 = 4;
-    /// A signal (SIGTERM, SIGUSR1, SIGINT) stopped the run after writing a checkpoint:
-    /// continue with `--restart`.
-    pub const STOPPED: i32 = 5;
-}
+pub use crate::exit;
 
 /// Parameters derived from the scene and the packing.
 #[derive(Debug, Clone)]
@@ -69,6 +56,8 @@ pub struct Resolved {
     pub mean_d: f64,
     /// Wall servo gain.
     pub servo_gain: f64,
+    /// The stiffness a servo wall feels per touching particle, N/m.
+    pub wall_stiffness: f64,
 }
 
 /// Runs the command; returns the process exit code. Every rank calls it.
@@ -165,7 +154,7 @@ pub fn run(opts: Options) -> i32 {
         resolved,
         restart,
     };
-    let code = pool.install(|| combos::dispatch(&scene, job));
+    let code = pool.install(|| combos::dispatch(&scene.laws(), job));
     after_run(code, universe)
 }
 
@@ -404,12 +393,44 @@ pub fn build_packing(scene: &Scene) -> Result<(Particles, SimBox), InputError> {
     }
 }
 
-/// Derives dt, tc, skin and the wall speed; refuses a dt above the stability limit.
+/// Derives dt, tc, skin, the wall speed and stiffness from the scene's laws and the
+/// packing; refuses a dt above the stability limit.
 pub fn resolve(scene: &Scene, p: &Particles) -> Result<Resolved, InputError> {
+    struct Ask<'a> {
+        scene: &'a Scene,
+        p: &'a Particles,
+    }
+    impl combos::WithLaws for Ask<'_> {
+        type Out = Result<Resolved, InputError>;
+        fn call<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
+            self,
+            normal: N,
+            tangential: T,
+            _: C,
+        ) -> Self::Out {
+            resolve_with(self.scene, self.p, &normal, &tangential)
+        }
+    }
+    combos::dispatch(&scene.laws(), Ask { scene, p })
+}
+
+/// [`resolve`] with the scene's laws: their contact time and damping for the lightest pair
+/// (two of the lightest particles; a wall contact, m* = m, is slower), their stiffness for
+/// a wall touching the lightest particle.
+fn resolve_with<N: NormalLaw, T: TangentialLaw>(
+    scene: &Scene,
+    p: &Particles,
+    normal: &N,
+    tangential: &T,
+) -> Result<Resolved, InputError> {
     let m_min = p.min_mass();
-    // lightest pair: two of the lightest particles; the wall contact (m* = m) is slower
+    let (rmin, _) = p.radius_range();
     let meff = 0.5 * m_min;
-    let tc = std::f64::consts::PI / (scene.material.kn / meff).sqrt();
+    let pair = Pair {
+        meff,
+        reff: 0.5 * rmin,
+    };
+    let tc = normal.contact_time(&pair);
     let limit = DT_STABILITY_FRACTION * tc;
     let dt = match scene.dt {
         Some(dt) => {
@@ -418,8 +439,8 @@ pub fn resolve(scene: &Scene, p: &Particles) -> Result<Resolved, InputError> {
                     &scene.path,
                     "md.dt",
                     format!(
-                        "{dt:e} s is above the stability limit tc/25 = {limit:e} s (tc = {tc:e} s for kn = {} N/m and the lightest pair, m* = {meff:e} kg); allowed: (0, {limit:e}]",
-                        scene.material.kn
+                        "{dt:e} s is above the stability limit tc/25 = {limit:e} s (tc = {tc:e} s for the {} law and the lightest pair, m* = {meff:e} kg); allowed: (0, {limit:e}]",
+                        N::NAME
                     ),
                 ));
             }
@@ -428,8 +449,7 @@ pub fn resolve(scene: &Scene, p: &Particles) -> Result<Resolved, InputError> {
         None => scene.dt_fraction * tc,
     };
     // damping must also be resolved by the step: c dt / m* < 1 for the lightest pair
-    let cn = LinearDashpot::new(&scene.material).damping(meff);
-    let c = cn + scene.material.gamma_t.map_or(0.5 * cn, |g| g * meff);
+    let c = normal.damping_coefficient(&pair) + tangential.damping_coefficient(&pair);
     if c * dt / meff > 1.0 {
         return Err(InputError::new(
             &scene.path,
@@ -437,11 +457,14 @@ pub fn resolve(scene: &Scene, p: &Particles) -> Result<Resolved, InputError> {
             format!("the damping rate times dt is {:.3} (> 1): the explicit step cannot resolve it; lower the damping or dt", c * dt / meff),
         ));
     }
-    let (rmin, _) = p.radius_range();
     let mean_d = 2.0 * p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
     let skin = scene.skin.unwrap_or(0.2 * rmin);
     let max_wall_speed = scene.max_wall_speed.unwrap_or(0.02 * mean_d / tc);
     let servo_gain = scene.servo_gain.unwrap_or(0.5 * dt / tc);
+    let wall_stiffness = normal.stiffness(&Pair {
+        meff: m_min,
+        reff: rmin,
+    });
     Ok(Resolved {
         dt,
         tc,
@@ -449,6 +472,7 @@ pub fn resolve(scene: &Scene, p: &Particles) -> Result<Resolved, InputError> {
         max_wall_speed,
         mean_d,
         servo_gain,
+        wall_stiffness,
     })
 }
 
@@ -518,7 +542,7 @@ pub(crate) fn open_output(
                 )
             })
             .and_then(|f| {
-                restart::check_room(&out_dir, particles).map_err(|m| (exit::IO, m))?;
+                crate::io::room::check_room(&out_dir, particles).map_err(|m| (exit::IO, m))?;
                 Ok(f)
             });
         match opened {
@@ -551,9 +575,9 @@ impl Write for Tee {
 
 impl combos::WithLaws for Job<'_> {
     type Out = i32;
-    fn call<T: TangentialLaw, C: CohesionLaw>(
+    fn call<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         self,
-        normal: LinearDashpot,
+        normal: N,
         tangential: T,
         cohesion: C,
     ) -> i32 {
@@ -723,20 +747,26 @@ impl combos::WithLaws for Job<'_> {
 /// overlaps of a read packing (refused, or relaxed when the input asks for it). Returns the
 /// system and the number of relaxation steps taken, or an exit code and a message.
 #[allow(clippy::type_complexity)]
-pub fn prepare<T: TangentialLaw, C: CohesionLaw>(
+pub fn prepare<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     scene: &Scene,
     r: &Resolved,
     particles: Particles,
     sbox: SimBox,
-    laws: (LinearDashpot, T, C),
+    laws: (N, T, C),
     comm: &dyn Comm,
     resume: Option<restart::MdResume<T, C>>,
-) -> Result<(Md<LinearDashpot, T, C>, Option<u64>), (i32, Option<String>)> {
+) -> Result<(Md<N, T, C>, Option<u64>), (i32, Option<String>)> {
     let (normal, tangential, cohesion) = laws;
     let mass: f64 = particles.mass.iter().sum();
     let rho = mass / particles.solid_volume();
     let rate_scale = scene.inertial_number / (rho.sqrt() * r.mean_d);
-    let walls = Walls::new(&sbox, r.servo_gain, r.max_wall_speed, rate_scale);
+    let walls = Walls::new(
+        &sbox,
+        r.servo_gain,
+        r.max_wall_speed,
+        rate_scale,
+        r.wall_stiffness,
+    );
     let gravity = scene.gravity.map(V3::from);
     let mut md = Md::with_cohesion(
         particles, sbox, walls, normal, tangential, cohesion, gravity, r.dt, r.skin,
@@ -1038,7 +1068,7 @@ pub struct SerialRun {
     /// The final state, as written to `final.h5`.
     pub final_state: h5::State,
     /// Statistics of the final state.
-    pub stats: crate::md::Stats,
+    pub stats: crate::stats::Stats,
 }
 
 /// Runs a scene in this process without MPI (the `Serial` communicator and the serial HDF5
@@ -1073,7 +1103,7 @@ pub fn run_serial(path: &Path, out_dir: &Path) -> Result<SerialRun, String> {
     }
     let resolved = resolve(&scene, &particles).map_err(|e| e.to_string())?;
     combos::dispatch(
-        &scene,
+        &scene.laws(),
         SerialJob {
             scene: &scene,
             out_dir,
@@ -1094,9 +1124,9 @@ struct SerialJob<'a> {
 
 impl combos::WithLaws for SerialJob<'_> {
     type Out = Result<SerialRun, String>;
-    fn call<T: TangentialLaw, C: CohesionLaw>(
+    fn call<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         self,
-        normal: LinearDashpot,
+        normal: N,
         tangential: T,
         cohesion: C,
     ) -> Self::Out {

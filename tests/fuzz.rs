@@ -25,7 +25,7 @@ use granmpi::app;
 use granmpi::config::{self, Method, PackingSource, Scene};
 use granmpi::domain::SimBox;
 use granmpi::io::h5;
-use granmpi::laws::{combos, linear_dashpot::LinearDashpot, CohesionLaw, TangentialLaw};
+use granmpi::laws::{combos, CohesionLaw, NormalLaw, TangentialLaw};
 use granmpi::particles::Particles;
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
@@ -96,9 +96,9 @@ struct Prepare<'a> {
 
 impl combos::WithLaws for Prepare<'_> {
     type Out = Result<(), String>;
-    fn call<T: TangentialLaw, C: CohesionLaw>(
+    fn call<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         self,
-        normal: LinearDashpot,
+        normal: N,
         tangential: T,
         cohesion: C,
     ) -> Self::Out {
@@ -144,7 +144,7 @@ fn check_packing(scene: &Scene, particles: Particles, sbox: SimBox) -> Result<()
                 return Ok(());
             }
             combos::dispatch(
-                scene,
+                &scene.laws(),
                 Prepare {
                     scene,
                     resolved: &resolved,

@@ -14,7 +14,7 @@ use granmpi::config::{Damping, Material};
 use granmpi::domain::{Serial, SimBox};
 use granmpi::io::h5::State;
 use granmpi::laws::linear_dashpot::LinearDashpot;
-use granmpi::laws::{NormalLaw, Off};
+use granmpi::laws::{NormalLaw, Off, Touch};
 use granmpi::md::Md;
 use granmpi::particles::{Particles, V3};
 use granmpi::walls::Walls;
@@ -59,12 +59,12 @@ fn head_on_gap(
         hi: V3::repeat(0.02),
         periodic: [true; 3],
     };
-    let walls = Walls::new(&sbox, 0.01, 1.0, 0.0);
+    let walls = Walls::new(&sbox, 0.01, 1.0, 0.0, KN);
     let mut md = Md::new(
         p,
         sbox,
         walls,
-        LinearDashpot::new(&material(e, clamp)),
+        material(e, clamp).linear_dashpot(),
         Off,
         None,
         dt_over_tc * tc,
@@ -115,7 +115,7 @@ fn energy(md: &Md<LinearDashpot, Off>) -> f64 {
     for k in 0..md.pairs.a.len() {
         let (_, _, gap) = md.pair_geometry(k);
         if gap < 0.0 {
-            e += md.normal.energy(-gap);
+            e += md.normal.energy(&Touch { overlap: -gap, ..Default::default() });
         }
     }
     e
@@ -481,13 +481,13 @@ fn gravity_free_fall_is_exact_and_a_sphere_rests_on_a_wall_at_the_static_overlap
     let mk = |z0: f64| {
         let mut p = Particles::default();
         p.push(1, R, 2600.0, V3::new(0.005, 0.005, z0));
-        let walls = Walls::new(&sbox, 0.01, 1.0, 0.0);
+        let walls = Walls::new(&sbox, 0.01, 1.0, 0.0, KN);
         let m = p.mass[0];
         let mut md = Md::new(
             p,
             sbox,
             walls,
-            LinearDashpot::new(&material(0.2, true)),
+            material(0.2, true).linear_dashpot(),
             Off,
             Some(g),
             1e-5,

@@ -187,7 +187,7 @@ fn bonded_pair(r2: f64, gap: f64, v: f64) -> Md<LinearDashpot, Off, Capillary> {
         hi: V3::repeat(0.02),
         periodic: [false; 3],
     };
-    let walls = Walls::new(&sbox, 0.01, 1.0, 0.0);
+    let walls = Walls::new(&sbox, 0.01, 1.0, 0.0, KN);
     let m = Material {
         kn: KN,
         kt: 0.0,
@@ -200,7 +200,7 @@ fn bonded_pair(r2: f64, gap: f64, v: f64) -> Md<LinearDashpot, Off, Capillary> {
         p,
         sbox,
         walls,
-        LinearDashpot::new(&m),
+        m.linear_dashpot(),
         Off,
         Capillary::new(0.0728, 0.0, 0.9),
         None,

@@ -35,7 +35,7 @@ impl AnalysisError {
         AnalysisError {
             what: what.to_string(),
             message: message.into(),
-            code: crate::app::exit::BAD_INPUT,
+            code: crate::exit::BAD_INPUT,
         }
     }
     /// An output that could not be written.
@@ -43,7 +43,7 @@ impl AnalysisError {
         AnalysisError {
             what: what.display().to_string(),
             message: format!("cannot write: {e}"),
-            code: crate::app::exit::IO,
+            code: crate::exit::IO,
         }
     }
 }
@@ -93,7 +93,7 @@ impl Sample {
         let state = h5::read_state(path).map_err(|e| AnalysisError {
             what: e.file.display().to_string(),
             message: e.message,
-            code: crate::app::exit::BAD_INPUT,
+            code: crate::exit::BAD_INPUT,
         })?;
         Sample::from_state(state, path, label)
     }

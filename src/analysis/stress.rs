@@ -1,17 +1,8 @@
-//! Particle stress and pressure (physics.md §5):
-//!
-//! `σ_i = −(1 / V_i) Σ_c f_c ⊗ r_c`, `f_c` the force on i at contact c, `r_c` the vector from
-//! the centre of i to the contact point, `V_i = π d_i³ / (6 ν)`, `p_i = tr(σ_i) / 3`.
-//! The contact point is the middle of the overlap (or of the gap) on the line of centres:
-//! `r_c = (R_i + δn/2) n` for i, `−(R_j + δn/2) n` for j, n from i to j; the same for a
-//! wall, whose surface is at `R_i + δn` along n.
-//!
-//! Sign: granmpi counts compression positive, as for the normal force (fn > 0
-//! compressive), hence the minus sign against the paper's `(1/V_i) Σ f ⊗ r`, which counts
-//! tension positive. With this choice `Σ_i V_i σ_i / V` is the Cauchy stress with compression
-//! positive, and it equals the wall stress of a packing in equilibrium.
+//! Particle stresses recomputed from a file's contact table (physics.md §5; the sums are
+//! `particles::stress`'s, the ones the methods write).
 
 use crate::io::h5::ContactRows;
+pub use crate::particles::stress::{pressure, scale_by_volume, Side};
 use std::collections::HashMap;
 
 /// Particle stresses (row-major 3×3) of the particles `ids` (radii `radius`), from a contact
@@ -36,45 +27,10 @@ pub fn particle_stress(
     s
 }
 
-/// Which particle of a contact row a stress sum is for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Side {
-    /// Particle `i` (the force on it is the row's force).
-    I,
-    /// Particle `j` (the opposite force).
-    J,
-}
-
 /// Adds `−f ⊗ r_c` of contact row `c` to the (unscaled) stress sum `s` of its particle on
 /// `side`, of radius `radius`.
 pub fn add_contact(s: &mut [f64; 9], radius: f64, contacts: &ContactRows, c: usize, side: Side) {
-    let n = contacts.normal[c];
-    let fnm = contacts.fnormal[c];
-    let ft = contacts.ft[c];
-    let half_gap = 0.5 * contacts.gap[c];
-    // force on i: −fn n + ft; on j the opposite
-    let fi = [ft[0] - fnm * n[0], ft[1] - fnm * n[1], ft[2] - fnm * n[2]];
-    let sign = if side == Side::I { 1.0 } else { -1.0 };
-    let arm = sign * (radius + half_gap);
-    // (sign fi) ⊗ (arm n): both signs multiply to fi ⊗ n (R + δn/2)
-    for a in 0..3 {
-        for b in 0..3 {
-            s[3 * a + b] -= sign * fi[a] * arm * n[b];
-        }
-    }
-}
-
-/// Divides a stress sum by the particle's volume share `V_i = π d³ / (6 ν)`.
-pub fn scale_by_volume(s: &mut [f64; 9], radius: f64, nu: f64) {
-    let v = std::f64::consts::PI * (2.0 * radius).powi(3) / (6.0 * nu);
-    for e in s.iter_mut() {
-        *e /= v;
-    }
-}
-
-/// Pressure tr(σ)/3 of a stress.
-pub fn pressure(s: &[f64; 9]) -> f64 {
-    (s[0] + s[4] + s[8]) / 3.0
+    contacts.add_to_stress(c, s, radius, side);
 }
 
 #[cfg(test)]

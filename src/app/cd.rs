@@ -117,7 +117,7 @@ pub fn run(
                 progress = Some((p, same));
                 // the mass the stages gave the walls (the sum over the particles in their
                 // first order)
-                wall_mass = cd.walls.mass;
+                wall_mass = cd.wall_mass;
             }
             Err(e) => return report(e),
         }

@@ -171,10 +171,10 @@ pub fn describe(r: &Restart, stage_names: &[String]) -> Vec<String> {
         ),
     ];
     if let Ok(p) = r.table(PROGRESS) {
-        let stage = crate::md::checkpoint::scalar(p, "stage", 1)
+        let stage = crate::io::h5::scalar(p, "stage", 1)
             .map(|s| s[0] as usize)
             .unwrap_or(usize::MAX);
-        let start = crate::md::checkpoint::scalar(p, "start", 2).ok();
+        let start = crate::io::h5::scalar(p, "start", 2).ok();
         let name = |k: usize| {
             stage_names
                 .get(k)
@@ -317,43 +317,6 @@ pub fn progress(r: &Restart, scene: &Scene, kind: &str) -> Result<Progress, Stri
     .map_err(|e| r.bad(e))
 }
 
-/// Bytes a run of `particles` particles may need at once in its output directory: a
-/// checkpoint being written beside the previous one and a state file (about 1.5 kB per
-/// particle each, contacts included), and a margin.
-pub fn room_needed(particles: u64) -> u64 {
-    3 * 1536 * particles + (16 << 20)
-}
-
-/// Refuses an output directory without room for the files of the run (checked before it
-/// starts: a full disk is found now, not after hours).
-pub fn check_room(dir: &Path, particles: u64) -> Result<(), String> {
-    let Some(free) = free_bytes(dir) else {
-        return Ok(());
-    };
-    let need = room_needed(particles);
-    if free < need {
-        return Err(format!(
-            "{}: only {:.1} MB free on its file system; a run of {particles} particles needs about {:.1} MB there (a checkpoint written beside the previous one, and a state file); free some space or choose another --out",
-            dir.display(),
-            free as f64 / 1e6,
-            need as f64 / 1e6
-        ));
-    }
-    Ok(())
-}
-
-/// Free bytes for an unprivileged user on the file system of `dir` (None: unknown).
-pub fn free_bytes(dir: &Path) -> Option<u64> {
-    use std::os::unix::ffi::OsStrExt;
-    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
-    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
-    // SAFETY: a valid NUL-terminated path and a statvfs struct to fill.
-    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
-        return None;
-    }
-    Some(st.f_bavail as u64 * st.f_frsize as u64)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -368,17 +331,5 @@ mod tests {
         assert!(d[1].starts_with("stage[1].steps"), "{d:?}");
         assert!(d[2].starts_with("stage[2] (absent"), "{d:?}");
         assert!(physics_diff(a, a).unwrap().is_empty());
-    }
-
-    #[test]
-    fn an_output_without_room_is_refused_before_the_run() {
-        let dir = tempfile::tempdir().unwrap();
-        assert!(check_room(dir.path(), 1000).is_ok());
-        let free = free_bytes(dir.path()).unwrap();
-        let e = check_room(dir.path(), free / 1000).unwrap_err();
-        assert!(
-            e.contains("MB free") && e.contains(&*dir.path().to_string_lossy()),
-            "{e}"
-        );
     }
 }

@@ -8,12 +8,11 @@
 //! particles are distributed anew and the impulses still warm-start their contacts (same
 //! physics, other bits).
 
-use super::step::{Cd, CdWalls, StepReport};
+use super::step::{Cd, StepReport};
 use crate::domain::decomp::Decomp;
 use crate::domain::{Comm, SimBox};
-use crate::io::h5::{Column, Table};
-use crate::md::checkpoint::{fbits, particle_table, scalar, scalar_table};
-use crate::particles::{Particles, V3};
+use crate::io::h5::{bits3, fbits, from_bits3 as v3, particle_table, scalar, scalar_table, Column, Table};
+use crate::particles::Particles;
 
 /// Particles (with the rank that owned each).
 pub const PARTICLES: &str = "checkpoint/cd_particles";
@@ -21,18 +20,6 @@ pub const PARTICLES: &str = "checkpoint/cd_particles";
 pub const CONTACTS: &str = "checkpoint/cd_contacts";
 /// Scalars (one row).
 pub const SCALARS: &str = "checkpoint/cd_scalars";
-
-fn bits3(v: &V3) -> [u64; 3] {
-    [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()]
-}
-
-fn v3(w: &[u64]) -> V3 {
-    V3::new(
-        f64::from_bits(w[0]),
-        f64::from_bits(w[1]),
-        f64::from_bits(w[2]),
-    )
-}
 
 fn opt(o: Option<f64>) -> [u64; 2] {
     [o.is_some() as u64, o.unwrap_or(0.0).to_bits()]
@@ -81,12 +68,12 @@ impl Cd {
                     "periodic",
                     self.sbox.periodic.iter().map(|&b| b as u64).collect(),
                 ),
-                ("wall_pressure", opt(w.pressure).to_vec()),
+                ("wall_pressure", opt(w.target).to_vec()),
                 (
                     "wall_imposed",
                     w.imposed.iter().flat_map(|&o| opt(o)).collect(),
                 ),
-                ("wall_mass", fbits(w.mass)),
+                ("wall_mass", fbits(self.wall_mass)),
                 ("wall_vel", f6(&w.vel)),
                 ("wall_force", f6(&w.force)),
                 ("decomp", self.decomp.encode()),
@@ -149,13 +136,14 @@ impl Cd {
             periodic: [per[0] != 0, per[1] != 0, per[2] != 0],
         };
         let imp = s("wall_imposed", 12)?;
-        self.walls = CdWalls {
-            pressure: unopt(s("wall_pressure", 2)?),
+        self.walls = crate::walls::Walls {
+            target: unopt(s("wall_pressure", 2)?),
             imposed: std::array::from_fn(|i| unopt(&imp[2 * i..])),
-            mass: f("wall_mass")?,
             vel: f6("wall_vel")?,
             force: f6("wall_force")?,
+            ..crate::walls::Walls::fixed(&self.sbox)
         };
+        self.wall_mass = f("wall_mass")?;
         let l = s("last", 9)?;
         self.last = StepReport {
             solve: super::nlgs::Report {

@@ -4,7 +4,7 @@
 
 use super::nlgs;
 use super::step::{global_sums, Cd};
-use crate::analysis::stress::{add_contact, scale_by_volume, Side};
+use crate::particles::stress::{scale_by_volume, Side};
 use crate::domain::Comm;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State};
 
@@ -61,7 +61,7 @@ impl Cd {
         for i in 0..p.len() {
             let mut s = [0.0; 9];
             for &(row, side) in &side_of[i] {
-                add_contact(&mut s, p.radius[i], &c, row, side);
+                c.add_to_stress(row, &mut s, p.radius[i], side);
             }
             sum[9 * i..9 * i + 9].copy_from_slice(&s);
         }

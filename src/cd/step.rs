@@ -39,6 +39,7 @@ use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
 use crate::neighbor::{self, CellGrid, PairList, WallList};
 use crate::particles::{Particles, V3};
+use crate::walls::Walls;
 
 /// Parameters of the CD stepping.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,23 +60,6 @@ pub struct Params {
     pub gravity: V3,
     /// Gauss–Seidel convergence.
     pub solver: Settings,
-}
-
-/// The walls of a CD box: which move under a pressure or at an imposed speed, with what
-/// mass, and their state.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct CdWalls {
-    /// The pressure the moving walls apply, Pa (None: every wall not imposed is fixed).
-    pub pressure: Option<f64>,
-    /// An imposed velocity along the outward normal (strain control), per wall: such a
-    /// wall moves at that speed whatever the forces on it.
-    pub imposed: [Option<f64>; 6],
-    /// Mass of a moving wall, kg.
-    pub mass: f64,
-    /// Velocity of each wall along its outward normal, m/s.
-    pub vel: [f64; 6],
-    /// Normal force of the particles on each wall over the last step, N.
-    pub force: [f64; 6],
 }
 
 /// What one step did (global figures: every rank gets the same).
@@ -148,7 +132,9 @@ pub struct Cd {
     /// Their impulses (local frame n, t1, t2), N·s.
     pub r: Vec<[f64; 3]>,
     /// The walls.
-    pub walls: CdWalls,
+    pub walls: Walls,
+    /// Mass of a stress-controlled wall, kg.
+    pub wall_mass: f64,
     /// Steps done.
     pub step: u64,
     /// Time, s.
@@ -298,7 +284,8 @@ impl Cd {
             contacts: Vec::new(),
             keys: Vec::new(),
             r: Vec::new(),
-            walls: CdWalls::default(),
+            walls: Walls::fixed(&sbox),
+            wall_mass: 0.0,
             step: 0,
             time: 0.0,
             decomp: Decomp::single(sbox.periodic),
@@ -355,8 +342,8 @@ impl Cd {
 
     /// Puts the walls under `pressure` (None: fixed), each with mass `mass`.
     pub fn set_walls(&mut self, pressure: Option<f64>, mass: f64) {
-        self.walls.pressure = pressure;
-        self.walls.mass = mass;
+        self.walls.target = pressure;
+        self.wall_mass = mass;
         let inv = self.wall_inv_mass();
         for w in 0..6 {
             if inv[w] == 0.0 {
@@ -369,57 +356,21 @@ impl Cd {
     /// pressure, or a periodic axis) or one at an imposed speed.
     fn wall_inv_mass(&self) -> [f64; 6] {
         std::array::from_fn(|w| {
-            let moving = self.walls.pressure.is_some()
+            let moving = self.walls.target.is_some()
                 && !self.sbox.periodic[w / 2]
                 && self.walls.imposed[w].is_none();
             if moving {
-                1.0 / self.walls.mass
+                1.0 / self.wall_mass
             } else {
                 0.0
             }
         })
     }
 
-    /// Mean normal stress of the particles on wall w over the last step, Pa.
-    pub fn wall_stress(&self, w: usize) -> f64 {
-        self.walls.force[w] / crate::walls::Walls::area(&self.sbox, w)
-    }
-
-    /// The stress of every wall, Pa.
-    pub fn wall_stresses(&self) -> [f64; 6] {
-        std::array::from_fn(|w| self.wall_stress(w))
-    }
-
     /// Largest relative difference between a wall stress and `p` over the walls that are
     /// not periodic.
     pub fn stress_error(&self, p: f64) -> f64 {
-        (0..6)
-            .filter(|w| !self.sbox.periodic[w / 2])
-            .map(|w| (self.wall_stress(w) - p).abs() / p.abs().max(f64::MIN_POSITIVE))
-            .fold(0.0, f64::max)
-    }
-
-    /// Mean stress on the walls that are not periodic, Pa (0 without walls).
-    pub fn wall_pressure(&self) -> f64 {
-        let ws: Vec<f64> = (0..6)
-            .filter(|w| !self.sbox.periodic[w / 2])
-            .map(|w| self.wall_stress(w))
-            .collect();
-        if ws.is_empty() {
-            0.0
-        } else {
-            ws.iter().sum::<f64>() / ws.len() as f64
-        }
-    }
-
-    /// Rate of deformation of the box: the largest `|ε̇|` over the axes, 1/s (a rigid
-    /// drift of the box does not count).
-    pub fn strain_rate(&self) -> f64 {
-        let l = self.sbox.len();
-        let v = self.walls.vel;
-        (0..3)
-            .map(|k| (v[2 * k] + v[2 * k + 1]).abs() / l[k])
-            .fold(0.0, f64::max)
+        self.walls.stress_error(&self.sbox, p)
     }
 
     /// Shares the particles out at the first call (every rank holds the whole packing until
@@ -559,7 +510,7 @@ impl Cd {
         for k in 0..self.wall_list.p.len() {
             let i = self.wall_list.p[k] as usize;
             let w = self.wall_list.wall[k] as usize;
-            let n = crate::walls::Walls::normal(w);
+            let n = Walls::normal(w);
             let (axis, hi) = (w / 2, w % 2 == 1);
             let face = if hi {
                 self.sbox.hi[axis]
@@ -633,9 +584,9 @@ impl Cd {
             wall_inv_mass: self.wall_inv_mass(),
         };
         // the pressure on the moving walls
-        if let Some(p) = self.walls.pressure {
+        if let Some(p) = self.walls.target {
             for w in 0..6 {
-                let area = crate::walls::Walls::area(&self.sbox, w);
+                let area = Walls::area(&self.sbox, w);
                 vel.wall[w] -= dt * p * area * bodies.wall_inv_mass[w];
             }
         }
@@ -740,7 +691,7 @@ impl Cd {
         let (p, c) = (&self.p, &self.contacts[k]);
         let a = c.a as usize;
         match nlgs::wall_of(c.b) {
-            Some(w) => crate::walls::Walls::distance(&self.sbox, w, &p.x[a]) - p.radius[a],
+            Some(w) => Walls::distance(&self.sbox, w, &p.x[a]) - p.radius[a],
             None => {
                 let b = c.b as usize;
                 let l = self.sbox.len();
@@ -759,7 +710,7 @@ impl Cd {
     /// contacts are those carrying an impulse, `elastic` is 0 (rigid), `unbalanced` is the
     /// last step's, and the virial pressure is `Σ f·l / 3V` over the contacts (l: from a
     /// centre to the contact point and on to the other centre, or the wall). Collective.
-    pub fn stats(&self, comm: &dyn Comm) -> crate::md::Stats {
+    pub fn stats(&self, comm: &dyn Comm) -> crate::stats::Stats {
         let n_own = self.n_own();
         let p = &self.p;
         let dt = self.params.dt;
@@ -794,7 +745,7 @@ impl Cd {
         let n = n[0];
         let vol = self.sbox.volume();
         let pairs = self.last.active_pairs;
-        crate::md::Stats {
+        crate::stats::Stats {
             n,
             pair_contacts: pairs,
             wall_contacts: x[4] as u64,
@@ -804,7 +755,7 @@ impl Cd {
             unbalanced: self.last.unbalanced,
             coordination: 2.0 * pairs as f64 / n.max(1) as f64,
             solid_fraction: x[2] / vol,
-            wall_pressure: self.wall_pressure(),
+            wall_pressure: self.walls.mean_stress(&self.sbox),
             virial_pressure: x[3] / (3.0 * vol),
             ..Default::default()
         }
@@ -1027,7 +978,7 @@ mod tests {
             let rep = cd.step(&crate::domain::Serial).unwrap();
             steps += 1;
             let err = (0..6)
-                .map(|w| (cd.wall_stress(w) - 100.0).abs() / 100.0)
+                .map(|w| (cd.walls.stress(&cd.sbox, w) - 100.0).abs() / 100.0)
                 .fold(0.0, f64::max);
             // the box no longer deforms (the rate of change of its lengths: a rigid drift of
             // the whole sample between frictionless walls never dies out, nor does a free

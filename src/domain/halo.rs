@@ -20,8 +20,7 @@
 //! as on one rank, so that every rank computes a boundary pair with the same bits.
 
 use crate::domain::decomp::Decomp;
-use crate::domain::{Comm, SimBox};
-use crate::laws::History;
+use crate::domain::{Comm, History, SimBox};
 use crate::particles::{Particles, V3};
 
 /// Words of a migrating particle: id, radius, density, mass, 1/m, 1/I, x, v, w, f, t, film.

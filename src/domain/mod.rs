@@ -16,6 +16,48 @@ pub mod mpi_comm;
 use crate::exact::ExactSum;
 use crate::particles::V3;
 
+/// A per-contact history: plain data that travels with migrating particles as `WORDS`
+/// 64-bit words (bit-exact, so that a contact continues with the same bits on any rank).
+pub trait History: Copy + Default + Send + Sync + PartialEq + std::fmt::Debug + 'static {
+    /// Number of words.
+    const WORDS: usize;
+    /// Appends the words.
+    fn encode(&self, out: &mut Vec<u64>);
+    /// Reads the words back (`w.len() == WORDS`).
+    fn decode(w: &[u64]) -> Self;
+}
+
+impl History for () {
+    const WORDS: usize = 0;
+    fn encode(&self, _: &mut Vec<u64>) {}
+    fn decode(_: &[u64]) {}
+}
+
+impl History for V3 {
+    const WORDS: usize = 3;
+    fn encode(&self, out: &mut Vec<u64>) {
+        out.extend(self.iter().map(|c| c.to_bits()));
+    }
+    fn decode(w: &[u64]) -> Self {
+        V3::new(
+            f64::from_bits(w[0]),
+            f64::from_bits(w[1]),
+            f64::from_bits(w[2]),
+        )
+    }
+}
+
+/// A flag (whether a pair touched at the last step, carried with its history).
+impl History for bool {
+    const WORDS: usize = 1;
+    fn encode(&self, out: &mut Vec<u64>) {
+        out.push(*self as u64);
+    }
+    fn decode(w: &[u64]) -> Self {
+        w[0] != 0
+    }
+}
+
 /// The box: corners and periodic axes. On a wall axis, `lo`/`hi` are the wall positions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimBox {

@@ -24,7 +24,7 @@
 //! ranks and threads. The volume `q × quantum` is what the force law sees; its decay length
 //! and rupture distance are cached on the bridge when its volume changes.
 
-use super::{CohesionLaw, History};
+use super::{CohesionLaw, History, LiquidLaw};
 
 /// The scene's whole liquid volume, in quanta.
 pub const TOTAL_QUANTA: u64 = 1 << 50;
@@ -136,6 +136,8 @@ impl Capillary {
 impl CohesionLaw for Capillary {
     type History = Bridge;
     const ACTIVE: bool = true;
+    type Liquid = Capillary;
+    const NAME: &'static str = "capillary bridges";
 
     #[inline(always)]
     fn reach(h: &Bridge) -> f64 {
@@ -176,6 +178,24 @@ impl CohesionLaw for Capillary {
         h.bonded
     }
 
+    fn kappa(&self) -> f64 {
+        self.kappa
+    }
+
+    fn liquid(&self) -> &Capillary {
+        self
+    }
+
+    fn liquid_mut(&mut self) -> &mut Capillary {
+        self
+    }
+}
+
+/// The bridges' liquid: its quanta, the decay length and rupture distance they set, and its
+/// distribution by the reduced diameter.
+impl LiquidLaw<Bridge> for Capillary {
+    const ACTIVE: bool = true;
+
     fn quanta(h: &Bridge) -> u64 {
         h.q
     }
@@ -211,10 +231,6 @@ impl CohesionLaw for Capillary {
 
     fn rupture_distance(&self, v: f64) -> f64 {
         Capillary::rupture_distance(self, v)
-    }
-
-    fn kappa(&self) -> f64 {
-        self.kappa
     }
 }
 

@@ -1,49 +1,66 @@
-//! The one place that lists the compiled law combinations. A scene picks one when it loads;
-//! a combination not listed here is refused with a message (the input layer already refuses
-//! the effects that no combination provides).
+//! The one place that lists the compiled law combinations. A scene's laws are values
+//! ([`Laws`], built by the input layer); [`dispatch`] turns them into types, so that each
+//! combination is its own instance of the generic kernel: a dry scene runs no capillary
+//! code and a frictionless one no tangential code. A combination not listed here is refused
+//! by the input layer when the scene loads, with a message that says so.
 //!
 //! Compiled: linear spring–dashpot normal × {Coulomb spring, frictionless} × {capillary
-//! bridges, dry}. Each combination is its own instance of the generic kernel, so a dry scene
-//! runs no capillary code and a frictionless one no tangential code.
+//! bridges, dry}.
 
 use super::capillary::Capillary;
 use super::coulomb_spring::CoulombSpring;
-use super::{linear_dashpot::LinearDashpot, CohesionLaw, DampingCoef, Off, TangentialLaw};
-use crate::config::Scene;
+use super::linear_dashpot::LinearDashpot;
+use super::{CohesionLaw, NormalLaw, Off, TangentialLaw};
+
+/// The contact model: a normal law with the tangential law that goes with it (None:
+/// frictionless).
+#[derive(Debug, Clone, Copy)]
+pub enum Model {
+    /// Linear spring–dashpot normal force, tangential spring with a Coulomb cap.
+    Linear {
+        /// Normal law.
+        normal: LinearDashpot,
+        /// Tangential law (None: frictionless).
+        tangential: Option<CoulombSpring>,
+    },
+}
+
+/// The laws of a scene, as values.
+#[derive(Debug, Clone, Copy)]
+pub struct Laws {
+    /// Normal and tangential.
+    pub model: Model,
+    /// Cohesion between particles (None: dry; walls are always dry).
+    pub cohesion: Option<Capillary>,
+}
 
 /// Calls `f` with the law set the scene asks for.
 pub trait WithLaws {
     /// The result.
     type Out;
     /// Runs with concrete laws.
-    fn call<T: TangentialLaw, C: CohesionLaw>(
+    fn call<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         self,
-        normal: LinearDashpot,
+        normal: N,
         tangential: T,
         cohesion: C,
     ) -> Self::Out;
 }
 
-/// Dispatches on the scene's effects: friction on → [`CoulombSpring`], off → [`Off`];
-/// cohesion on → [`Capillary`], off → [`Off`].
-pub fn dispatch<W: WithLaws>(scene: &Scene, w: W) -> W::Out {
-    let normal = LinearDashpot::new(&scene.material);
-    let friction = (scene.friction && scene.material.mu > 0.0).then(|| {
-        let m = &scene.material;
-        let damping = match m.gamma_t {
-            Some(g) => DampingCoef::Rate(g),
-            None => normal.damping_coef().scaled(0.5),
-        };
-        CoulombSpring {
-            kt: m.kt,
-            damping,
-            mu: m.mu,
-        }
-    });
-    let cohesion = scene
-        .cohesion
-        .map(|l| Capillary::new(l.surface_tension, l.contact_angle, l.lambda_c));
-    match (friction, cohesion) {
+/// Dispatches on the laws: each slot that is on gets its law's type, each that is off [`Off`].
+pub fn dispatch<W: WithLaws>(laws: &Laws, w: W) -> W::Out {
+    match laws.model {
+        Model::Linear { normal, tangential } => with_cohesion(normal, tangential, laws.cohesion, w),
+    }
+}
+
+fn with_cohesion<N: NormalLaw, T: TangentialLaw, W: WithLaws>(
+    normal: N,
+    tangential: Option<T>,
+    cohesion: Option<Capillary>,
+    w: W,
+) -> W::Out {
+    match (tangential, cohesion) {
         (Some(t), Some(c)) => w.call(normal, t, c),
         (Some(t), None) => w.call(normal, t, Off),
         (None, Some(c)) => w.call(normal, Off, c),

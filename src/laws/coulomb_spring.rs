@@ -9,7 +9,7 @@
 //! first-order rotation, as LAMMPS's gran/hooke/history does (the magnitude lost is of
 //! second order in the rotation of the contact normal over one step).
 
-use super::{DampingCoef, TangentialLaw};
+use super::{DampingCoef, Pair, TangentialLaw, Touch};
 use crate::particles::V3;
 
 /// The tangential law.
@@ -26,11 +26,12 @@ pub struct CoulombSpring {
 impl TangentialLaw for CoulombSpring {
     type History = V3;
     const ACTIVE: bool = true;
+    const USES_RADIUS: bool = false;
 
     #[inline(always)]
-    fn force(&self, h: &mut V3, n: &V3, vt: &V3, fn_: f64, meff: f64, dt: f64) -> V3 {
+    fn force(&self, h: &mut V3, n: &V3, vt: &V3, fn_: f64, t: &Touch, dt: f64) -> V3 {
         let xi = *h - n * n.dot(h) + vt * dt;
-        let ct = self.damping.at(meff);
+        let ct = self.damping.at(t.pair.meff);
         let ft = xi * self.kt + vt * ct;
         let cap = self.mu * fn_.abs();
         let f2 = ft.norm_squared();
@@ -48,7 +49,7 @@ impl TangentialLaw for CoulombSpring {
         }
     }
 
-    fn energy(&self, h: &V3) -> f64 {
+    fn energy(&self, h: &V3, _: &Touch) -> f64 {
         0.5 * self.kt * h.norm_squared()
     }
     fn history_vector(h: &V3) -> V3 {
@@ -56,6 +57,9 @@ impl TangentialLaw for CoulombSpring {
     }
     fn with_mu(&self, mu: f64) -> Self {
         Self { mu, ..*self }
+    }
+    fn damping_coefficient(&self, pair: &Pair) -> f64 {
+        self.damping.at(pair.meff)
     }
 }
 
@@ -75,21 +79,28 @@ mod tests {
         let mut h = V3::zeros();
         let fn_ = 1.0;
         let dt = 1e-3;
+        let unit = Touch {
+            overlap: 0.0,
+            pair: Pair {
+                meff: 1.0,
+                reff: 0.0,
+            },
+        };
         // Sticking: ft grows linearly, kt × accumulated displacement.
         for k in 1..=4 {
-            let ft = law.force(&mut h, &n, &vt, fn_, 1.0, dt);
+            let ft = law.force(&mut h, &n, &vt, fn_, &unit, dt);
             assert!((ft.x - 100.0 * 1e-6 * k as f64).abs() < 1e-15);
         }
         // Drive far: the force saturates at μ fn and the spring length follows.
         for _ in 0..10_000 {
-            law.force(&mut h, &n, &vt, fn_, 1.0, dt);
+            law.force(&mut h, &n, &vt, fn_, &unit, dt);
         }
-        let ft = law.force(&mut h, &n, &vt, fn_, 1.0, dt);
+        let ft = law.force(&mut h, &n, &vt, fn_, &unit, dt);
         assert!((ft.norm() - 0.5).abs() < 1e-12);
         assert!((h.norm() * 100.0 - 0.5).abs() < 1e-12);
         // The normal part of a stale history is removed.
         let mut h2 = V3::new(0.0, 0.0, 1e-4);
-        let ft = law.force(&mut h2, &n, &V3::zeros(), fn_, 1.0, dt);
+        let ft = law.force(&mut h2, &n, &V3::zeros(), fn_, &unit, dt);
         assert_eq!(ft, V3::zeros());
     }
 }

@@ -5,8 +5,16 @@
 //! LAMMPS granular convention). With `clamp`, fn is never negative (damping cannot make a dry
 //! contact attractive); LAMMPS's gran/hooke/history does not clamp.
 
-use super::{DampingCoef as Coef, NormalLaw};
-use crate::config::{Damping, Material};
+use super::{DampingCoef as Coef, NormalLaw, Pair, Touch};
+
+/// How the normal damping is given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Damping {
+    /// Restitution coefficient e: c = 2ζ√(kn m*), ζ = −ln e / √(π² + ln² e).
+    Restitution(f64),
+    /// Rate γn (1/s): c = m* γn.
+    Rate(f64),
+}
 
 /// The normal law.
 #[derive(Debug, Clone, Copy)]
@@ -27,17 +35,13 @@ pub fn damping_ratio(e: f64) -> f64 {
 }
 
 impl LinearDashpot {
-    /// From the material.
-    pub fn new(m: &Material) -> Self {
-        let coef = match m.damping {
-            Damping::Restitution(e) => Coef::Sqrt(2.0 * damping_ratio(e) * m.kn.sqrt()),
+    /// Stiffness `kn` (N/m), the damping, and whether fn is clamped at zero.
+    pub fn new(kn: f64, damping: Damping, clamp: bool) -> Self {
+        let coef = match damping {
+            Damping::Restitution(e) => Coef::Sqrt(2.0 * damping_ratio(e) * kn.sqrt()),
             Damping::Rate(g) => Coef::Rate(g),
         };
-        Self {
-            kn: m.kn,
-            coef,
-            clamp: m.normal_clamp,
-        }
+        Self { kn, coef, clamp }
     }
 
     /// Damping coefficient c for a reduced mass.
@@ -53,9 +57,12 @@ impl LinearDashpot {
 }
 
 impl NormalLaw for LinearDashpot {
+    const USES_RADIUS: bool = false;
+    const NAME: &'static str = "linear spring-dashpot";
+
     #[inline(always)]
-    fn force(&self, overlap: f64, vn: f64, meff: f64) -> f64 {
-        let f = self.kn * overlap - self.damping(meff) * vn;
+    fn force(&self, t: &Touch, vn: f64) -> f64 {
+        let f = self.kn * t.overlap - self.damping(t.pair.meff) * vn;
         if self.clamp {
             f.max(0.0)
         } else {
@@ -63,13 +70,20 @@ impl NormalLaw for LinearDashpot {
         }
     }
     #[inline(always)]
-    fn damping_force(&self, vn: f64, meff: f64) -> f64 {
-        -self.damping(meff) * vn
+    fn damping_force(&self, vn: f64, pair: &Pair) -> f64 {
+        -self.damping(pair.meff) * vn
     }
-    fn energy(&self, overlap: f64) -> f64 {
-        0.5 * self.kn * overlap * overlap
+    fn energy(&self, t: &Touch) -> f64 {
+        0.5 * self.kn * t.overlap * t.overlap
     }
-    fn stiffness(&self) -> f64 {
+    /// `tc = π / √(kn / m*)`, the half period of the undamped spring.
+    fn contact_time(&self, pair: &Pair) -> f64 {
+        std::f64::consts::PI / (self.kn / pair.meff).sqrt()
+    }
+    fn damping_coefficient(&self, pair: &Pair) -> f64 {
+        self.damping(pair.meff)
+    }
+    fn stiffness(&self, _: &Pair) -> f64 {
         self.kn
     }
 }

@@ -20,8 +20,8 @@
 
 use super::{Carry, Md, PairHistory};
 use crate::domain::{Comm, SimBox};
-use crate::io::h5::{Column, Table};
-use crate::laws::{CohesionLaw, History, NormalLaw, PairHist, TangentialLaw};
+use crate::io::h5::{bits3, fbits, from_bits3, particle_table, scalar, scalar_table, Column, Table};
+use crate::laws::{CohesionLaw, History, LiquidLaw, NormalLaw, PairHist, TangentialLaw};
 use crate::neighbor::PairOut;
 use crate::particles::{Particles, V3};
 use crate::walls::Walls;
@@ -62,56 +62,6 @@ impl<T: TangentialLaw, C: CohesionLaw> Default for Restore<T, C> {
     }
 }
 
-fn v3(v: &V3) -> [u64; 3] {
-    [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()]
-}
-
-fn from3(w: &[u64]) -> V3 {
-    V3::new(
-        f64::from_bits(w[0]),
-        f64::from_bits(w[1]),
-        f64::from_bits(w[2]),
-    )
-}
-
-/// A table of one row on rank 0 and none elsewhere, each value a column of u64 words.
-pub fn scalar_table(name: &str, root: bool, values: &[(&str, Vec<u64>)]) -> Table {
-    let mut t = Table::new(name, root as usize);
-    for (k, v) in values {
-        let data = if root { v.clone() } else { Vec::new() };
-        t.col(k, v.len(), Column::U64(data));
-    }
-    t
-}
-
-/// The words of scalar `key` (one row), `n` of them.
-pub fn scalar<'a>(t: &'a Table, key: &str, n: usize) -> Result<&'a [u64], String> {
-    if t.rows != 1 {
-        return Err(format!("/{} must have 1 row, it has {}", t.name, t.rows));
-    }
-    t.u64s(key, n)
-}
-
-/// A table of the first `n` particles of `p`: id, radius, density, position, velocity and
-/// angular velocity, every float as its bits (a method's checkpoint adds its own columns).
-pub fn particle_table(name: &str, p: &Particles, n: usize) -> Table {
-    let mut t = Table::new(name, n);
-    let bits = |v: &[f64]| Column::U64(v[..n].iter().map(|r| r.to_bits()).collect());
-    let flat = |v: &[V3]| Column::U64(v[..n].iter().flat_map(v3).collect());
-    t.col("id", 1, Column::U64(p.id[..n].to_vec()))
-        .col("radius", 1, bits(&p.radius))
-        .col("density", 1, bits(&p.density))
-        .col("x", 3, flat(&p.x))
-        .col("v", 3, flat(&p.v))
-        .col("w", 3, flat(&p.w));
-    t
-}
-
-/// Words of a float.
-pub fn fbits(x: f64) -> Vec<u64> {
-    vec![x.to_bits()]
-}
-
 impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     /// This rank's share of the checkpoint tables (collective only in that every rank
     /// lists the same tables).
@@ -121,9 +71,9 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         let mut t = particle_table(PARTICLES, p, n);
         let flat =
             |f: &dyn Fn(usize) -> [u64; 3]| -> Column { Column::U64((0..n).flat_map(f).collect()) };
-        t.col("f", 3, flat(&|i| v3(&p.f[i])))
-            .col("t", 3, flat(&|i| v3(&p.t[i])))
-            .col("x_build", 3, flat(&|i| v3(&self.x_build[i])))
+        t.col("f", 3, flat(&|i| bits3(&p.f[i])))
+            .col("t", 3, flat(&|i| bits3(&p.t[i])))
+            .col("x_build", 3, flat(&|i| bits3(&self.x_build[i])))
             .col("film", 1, Column::U64(p.film[..n].to_vec()));
         let mut tables = vec![t];
         // pairs: each once, on the rank that owns its first particle
@@ -141,8 +91,8 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             h.encode(&mut words);
             words.push(touch as u64);
             let o = self.pairs.out[k];
-            force.extend(v3(&o.f));
-            force.extend(v3(&o.ntf));
+            force.extend(bits3(&o.f));
+            force.extend(bits3(&o.ntf));
             rows += 1;
         }
         let mut t = Table::new(PAIRS, rows);
@@ -161,8 +111,8 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             }
             ids.extend([p.id[self.wl.p[k] as usize], self.wl.wall[k] as u64]);
             h.encode(&mut words);
-            force.extend(v3(&f));
-            force.extend(v3(&ntf));
+            force.extend(bits3(&f));
+            force.extend(bits3(&ntf));
             force.push(fnm.to_bits());
             rows += 1;
         }
@@ -186,8 +136,8 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 ("skin", fbits(self.skin)),
                 ("wall_disp", fbits(self.wall_disp)),
                 ("rebuilds", vec![self.rebuilds]),
-                ("box_lo", v3(&self.sbox.lo).to_vec()),
-                ("box_hi", v3(&self.sbox.hi).to_vec()),
+                ("box_lo", bits3(&self.sbox.lo).to_vec()),
+                ("box_hi", bits3(&self.sbox.hi).to_vec()),
                 (
                     "periodic",
                     self.sbox.periodic.iter().map(|&b| b as u64).collect(),
@@ -200,9 +150,10 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                     "wall_imposed",
                     w.imposed.iter().flat_map(|&o| opt(o)).collect(),
                 ),
-                ("wall_gain", fbits(w.gain)),
-                ("wall_max_speed", fbits(w.max_speed)),
-                ("wall_rate_scale", fbits(w.rate_scale)),
+                ("wall_gain", fbits(w.servo.gain)),
+                ("wall_max_speed", fbits(w.servo.max_speed)),
+                ("wall_rate_scale", fbits(w.servo.rate_scale)),
+                ("wall_stiffness", fbits(w.servo.stiffness)),
                 ("wall_active", w.active.iter().map(|&b| b as u64).collect()),
                 (
                     "liquid",
@@ -223,8 +174,8 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 (
                     "cohesion",
                     vec![
-                        self.cohesion.started() as u64,
-                        self.cohesion.quantum().to_bits(),
+                        self.cohesion.liquid().started() as u64,
+                        self.cohesion.liquid().quantum().to_bits(),
                     ],
                 ),
             ],
@@ -260,8 +211,8 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         }
         let per = s("periodic", 3)?;
         self.sbox = SimBox {
-            lo: from3(s("box_lo", 3)?),
-            hi: from3(s("box_hi", 3)?),
+            lo: from_bits3(s("box_lo", 3)?),
+            hi: from_bits3(s("box_hi", 3)?),
             periodic: [per[0] != 0, per[1] != 0, per[2] != 0],
         };
         let act = s("wall_active", 6)?;
@@ -272,11 +223,14 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             force: f6("wall_force")?,
             contacts: std::array::from_fn(|i| contacts[i]),
             target: opt(s("wall_target", 2)?),
-            gain: f("wall_gain")?,
-            max_speed: f("wall_max_speed")?,
             active: std::array::from_fn(|i| act[i] != 0),
-            rate_scale: f("wall_rate_scale")?,
             imposed: std::array::from_fn(|i| opt(&imp[2 * i..2 * i + 2])),
+            servo: crate::walls::Servo {
+                gain: f("wall_gain")?,
+                max_speed: f("wall_max_speed")?,
+                rate_scale: f("wall_rate_scale")?,
+                stiffness: f("wall_stiffness")?,
+            },
         };
         let l = s("liquid", 11)?;
         self.liquid = super::liquid::Liquid {
@@ -295,7 +249,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         };
         let c = s("cohesion", 2)?;
         if c[0] != 0 {
-            self.cohesion.start(f64::from_bits(c[1]));
+            self.cohesion.liquid_mut().start(f64::from_bits(c[1]));
         }
         self.rebuilds = s("rebuilds", 1)?[0];
         restore.wall_disp = f("wall_disp")?;
@@ -364,7 +318,7 @@ pub fn read_particles(particles: &Table) -> Result<(Particles, Vec<(u64, V3)>), 
     let mut x_build = Vec::with_capacity(n);
     for i in 0..n {
         let (r, rho) = (f64::from_bits(radius[i]), f64::from_bits(density[i]));
-        let q = [&x, &v, &w, &f, &t, &xb].map(|a| from3(&a[3 * i..]));
+        let q = [&x, &v, &w, &f, &t, &xb].map(|a| from_bits3(&a[3 * i..]));
         if !(r.is_finite() && r > 0.0 && rho.is_finite() && rho > 0.0)
             || q.iter().any(|q| !q.iter().all(|c| c.is_finite()))
         {
@@ -415,8 +369,8 @@ pub fn read_contacts<T: TangentialLaw, C: CohesionLaw>(
             c: words[k * (hw + 1) + hw] != 0,
         };
         let out = PairOut {
-            f: from3(&force[6 * k..]),
-            ntf: from3(&force[6 * k + 3..]),
+            f: from_bits3(&force[6 * k..]),
+            ntf: from_bits3(&force[6 * k + 3..]),
         };
         restore.pairs.push(((ids[2 * k], ids[2 * k + 1]), (c, out)));
     }
@@ -432,8 +386,8 @@ pub fn read_contacts<T: TangentialLaw, C: CohesionLaw>(
             (ids[2 * k], ids[2 * k + 1]),
             (
                 h,
-                from3(&force[7 * k..]),
-                from3(&force[7 * k + 3..]),
+                from_bits3(&force[7 * k..]),
+                from_bits3(&force[7 * k + 3..]),
                 f64::from_bits(force[7 * k + 6]),
             ),
         ));

@@ -1,7 +1,7 @@
 //! The generic contact kernel: one sphere–sphere or sphere–wall contact, generic over the
 //! law slots so that a disabled slot compiles to nothing (design.md).
 
-use crate::laws::{CohesionLaw, NormalLaw, PairHist, TangentialLaw};
+use crate::laws::{CohesionLaw, NormalLaw, PairHist, TangentialLaw, Touch};
 use crate::particles::V3;
 
 /// Output of one contact: the force on `a` and `n × ft` (torques are `R_a` and `R_b`
@@ -18,21 +18,30 @@ pub struct ContactOut {
 
 /// Evaluates a touching contact.
 ///
-/// `n`: unit normal from a to b; `overlap = −δn > 0`; `vrel`: velocity of b relative to a
-/// at the contact point, `v_b − v_a − (R_a ω_a + R_b ω_b) × n`; `meff`: reduced mass.
+/// `n`: unit normal from a to b; `t`: the overlap `−δn > 0` and the pair; `vrel`: velocity
+/// of b relative to a at the contact point, `v_b − v_a − (R_a ω_a + R_b ω_b) × n`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub fn contact<N: NormalLaw, T: TangentialLaw>(
     normal: &N,
     tangential: &T,
     hist: &mut T::History,
     n: V3,
-    overlap: f64,
+    t: &Touch,
     vrel: V3,
-    meff: f64,
     dt: f64,
 ) -> ContactOut {
-    attracted_contact(normal, tangential, hist, n, overlap, vrel, meff, dt, 0.0)
+    attracted_contact(normal, tangential, hist, n, t, vrel, dt, 0.0)
+}
+
+/// The effective radius `R* = Ra Rb / (Ra + Rb)` of a pair when one of the laws reads it,
+/// 0 otherwise (no division in the kernel of a law that does not need it).
+#[inline(always)]
+pub fn effective_radius<N: NormalLaw, T: TangentialLaw>(ra: f64, rb: f64) -> f64 {
+    if N::USES_RADIUS || T::USES_RADIUS {
+        ra * rb / (ra + rb)
+    } else {
+        0.0
+    }
 }
 
 /// A touching contact with an attraction `fc` ≥ 0 added to the repulsion `fn_r`:
@@ -44,18 +53,17 @@ fn attracted_contact<N: NormalLaw, T: TangentialLaw>(
     tangential: &T,
     hist: &mut T::History,
     n: V3,
-    overlap: f64,
+    t: &Touch,
     vrel: V3,
-    meff: f64,
     dt: f64,
     fc: f64,
 ) -> ContactOut {
     let vn = vrel.dot(&n);
-    let fr = normal.force(overlap, vn, meff);
+    let fr = normal.force(t, vn);
     let fnormal = fr - fc;
     if T::ACTIVE {
         let vt = vrel - n * vn;
-        let ft = tangential.force(hist, &n, &vt, fr, meff, dt);
+        let ft = tangential.force(hist, &n, &vt, fr, t, dt);
         ContactOut {
             force: ft - n * fnormal,
             ntf: n.cross(&ft),
@@ -87,31 +95,21 @@ pub fn bonded_contact<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     cohesion: &C,
     hist: &mut PairHist<T::History, C::History>,
     n: V3,
-    overlap: f64,
+    t: &Touch,
     vrel: V3,
-    meff: f64,
     dt: f64,
     radii: (f64, f64),
 ) -> ContactOut {
+    let overlap = t.overlap;
     if overlap > 0.0 {
         cohesion.bond(&mut hist.c);
         let fc = cohesion.force(&hist.c, -overlap, radii.0, radii.1);
-        attracted_contact(
-            normal,
-            tangential,
-            &mut hist.t,
-            n,
-            overlap,
-            vrel,
-            meff,
-            dt,
-            fc,
-        )
+        attracted_contact(normal, tangential, &mut hist.t, n, t, vrel, dt, fc)
     } else {
         hist.t = T::History::default();
         let fc = cohesion.force(&hist.c, -overlap, radii.0, radii.1);
         // the normal dashpot acts through the liquid too (see the doc comment)
-        let fnormal = normal.damping_force(vrel.dot(&n), meff) - fc;
+        let fnormal = normal.damping_force(vrel.dot(&n), &t.pair) - fc;
         ContactOut {
             force: -(n * fnormal),
             ntf: V3::zeros(),

@@ -37,7 +37,7 @@ use super::{Md, PairHistory};
 use crate::domain::Comm;
 use crate::exact::ExactSum;
 use crate::laws::capillary::TOTAL_QUANTA;
-use crate::laws::{CohesionLaw, NormalLaw, TangentialLaw};
+use crate::laws::{CohesionLaw, LiquidLaw, NormalLaw, TangentialLaw};
 use crate::neighbor::AS_B;
 
 /// Liquid state shared by the ranks.
@@ -89,6 +89,18 @@ pub fn share(q: u64, w: f64, total_w: f64) -> u64 {
     }
 }
 
+/// The liquid of a bond's history (quanta).
+#[inline]
+pub fn quanta<C: CohesionLaw>(h: &C::History) -> u64 {
+    <C::Liquid as LiquidLaw<C::History>>::quanta(h)
+}
+
+/// The weight of a pair of radii `ra`, `rb` in the distribution of liquid.
+#[inline]
+fn pair_weight<C: CohesionLaw>(ra: f64, rb: f64) -> f64 {
+    <C::Liquid as LiquidLaw<C::History>>::weight(ra, rb)
+}
+
 impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     /// Distributes `volume` m³ of liquid over the eligible pairs (module doc), starts the
     /// wet physics and computes the forces again. Returns how it went. Collective.
@@ -100,7 +112,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         assert!(C::ACTIVE, "distribute_liquid needs a cohesion law");
         let quantum = volume / TOTAL_QUANTA as f64;
         let q_tot = if volume > 0.0 { TOTAL_QUANTA } else { 0 };
-        self.cohesion.start(quantum);
+        self.cohesion.liquid_mut().start(quantum);
         self.liquid.volume = volume;
         // Candidates: no bridge can be wider than the one a contact-only distribution
         // gives the widest pair (the contacts are always eligible), nor than 2 R_max.
@@ -113,9 +125,10 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         }
         comm.sum_exact(&mut wc);
         let w_contacts = wc[0].value();
-        let wmax = C::weight(self.rmax, self.rmax);
+        let wmax = pair_weight::<C>(self.rmax, self.rmax);
         let bound = if w_contacts > 0.0 {
             self.cohesion
+                .liquid()
                 .rupture_distance(volume * wmax / w_contacts)
                 .min(2.0 * self.rmax)
         } else {
@@ -133,6 +146,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                     && gap
                         <= self
                             .cohesion
+                            .liquid()
                             .rupture_distance(share(q_tot, w, total) as f64 * quantum))
         };
         // g(W): the weight and number of the pairs eligible at W (counted by a's owner)
@@ -196,6 +210,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 let h = &mut self.pairs.hist[k];
                 self.cohesion.bond(&mut h.c);
                 self.cohesion
+                    .liquid()
                     .set_quanta(&mut h.c, q, self.p.radius[a], self.p.radius[b]);
                 if a < n_own {
                     given[0] += q;
@@ -232,7 +247,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     /// Weight of pair k in the liquid distribution.
     fn weight(&self, k: usize) -> f64 {
         let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
-        C::weight(self.p.radius[a], self.p.radius[b])
+        pair_weight::<C>(self.p.radius[a], self.p.radius[b])
     }
 
     /// The liquid pass of a rebuild (module doc), before the lists are rebuilt; sets
@@ -243,7 +258,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         // 1. broken bridges: their liquid to the two particles, half each
         for k in 0..npairs {
             let h = &mut self.pairs.hist[k];
-            let q = C::quanta(&h.c);
+            let q = quanta::<C>(&h.c);
             if q > 0 && !C::bonded(&h.c) {
                 let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
                 let half = q / 2;
@@ -254,7 +269,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                     self.p.film[b] += q - half;
                 }
                 let (ra, rb) = (self.p.radius[a], self.p.radius[b]);
-                self.cohesion.set_quanta(&mut h.c, 0, ra, rb);
+                self.cohesion.liquid().set_quanta(&mut h.c, 0, ra, rb);
             }
         }
         // 2. held liquid to the particles' bridges
@@ -318,8 +333,9 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 taken[b] += sb;
             }
             let h: &mut PairHistory<T, C> = &mut self.pairs.hist[k];
-            let q = C::quanta(&h.c) + sa + sb;
+            let q = quanta::<C>(&h.c) + sa + sb;
             self.cohesion
+                .liquid()
                 .set_quanta(&mut h.c, q, self.p.radius[a], self.p.radius[b]);
             changed = true;
         }

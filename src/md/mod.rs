@@ -21,7 +21,7 @@ use crate::domain::decomp::{self, Decomp};
 use crate::domain::halo::{self, Halo};
 use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
-use crate::laws::{CohesionLaw, NormalLaw, Off, PairHist, TangentialLaw};
+use crate::laws::{CohesionLaw, LiquidLaw, NormalLaw, Off, Pair, PairHist, TangentialLaw, Touch};
 use crate::neighbor::{self, CellGrid, Gather, PairList, PairOut, WallList, AS_B};
 use crate::particles::{Particles, V3};
 use crate::walls::Walls;
@@ -173,72 +173,7 @@ impl std::fmt::Display for StepError {
     }
 }
 
-/// Global statistics of the current state.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Stats {
-    /// Number of particles.
-    pub n: u64,
-    /// Touching particle pairs.
-    pub pair_contacts: u64,
-    /// Touching wall contacts.
-    pub wall_contacts: u64,
-    /// Kinetic energy (translation and rotation), J.
-    pub ke: f64,
-    /// Translational kinetic energy, J.
-    pub ke_trans: f64,
-    /// Elastic energy, J.
-    pub elastic: f64,
-    /// Mean |net force| over particles / mean |contact force| over contacts.
-    pub unbalanced: f64,
-    /// Coordination number 2 Nc / N.
-    pub coordination: f64,
-    /// Solid fraction.
-    pub solid_fraction: f64,
-    /// Mean active-wall stress, Pa.
-    pub wall_pressure: f64,
-    /// Mean stress Σ V_i p_i / V from the contact virial, wall contacts included, Pa.
-    pub virial_pressure: f64,
-    /// Bonds (interacting pairs: contacts and liquid bridges) with a compressive normal
-    /// force (cohesion on; 0 otherwise).
-    pub bonds_compressive: u64,
-    /// Bonds with a tensile normal force.
-    pub bonds_tensile: u64,
-    /// Liquid on the pairs (bridges, and broken bridges not yet collected), quanta.
-    pub liquid_bridges: u64,
-    /// Liquid held by the particles (not in a bridge), quanta.
-    pub liquid_held: u64,
-    /// Volume of a quantum, m³.
-    pub quantum: f64,
-}
-
-impl Stats {
-    /// Bond coordination (compressive, tensile): bonds per particle, 2 N_b / N each.
-    pub fn bond_coordination(&self) -> (f64, f64) {
-        let n = self.n.max(1) as f64;
-        (
-            2.0 * self.bonds_compressive as f64 / n,
-            2.0 * self.bonds_tensile as f64 / n,
-        )
-    }
-
-    /// Total liquid (bridges plus held), m³.
-    pub fn liquid_volume(&self) -> f64 {
-        (self.liquid_bridges + self.liquid_held) as f64 * self.quantum
-    }
-
-    /// Translational kinetic over elastic energy (infinite with no stored energy). Rotation
-    /// is left out: a rattler spinning without contacts keeps its energy forever (no rolling
-    /// resistance), yet does not disturb the statics.
-    pub fn ke_ratio(&self) -> f64 {
-        if self.elastic > 0.0 {
-            self.ke_trans / self.elastic
-        } else if self.ke_trans == 0.0 {
-            0.0
-        } else {
-            f64::INFINITY
-        }
-    }
-}
+pub use crate::stats::Stats;
 
 /// The history of a pair: tangential spring and liquid bridge (each `()` when its slot is off).
 pub type PairHistory<T, C> = PairHist<<T as TangentialLaw>::History, <C as CohesionLaw>::History>;
@@ -584,7 +519,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 _ => StepError::Remote,
             });
         }
-        if C::ACTIVE && restore.is_none() {
+        if <C::Liquid as LiquidLaw<C::History>>::ACTIVE && restore.is_none() {
             self.liquid_pass(comm);
         }
         // a bond acts up to its rupture distance: the pair list and the halo reach that far
@@ -801,7 +736,8 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         let (normal, tang, dt) = (self.normal, self.wall_tangential, self.dt);
         let (xr, vm) = (&self.xr, &self.vm);
         let sbox = &self.sbox;
-        let vel = self.walls.vel;
+        // the walls' velocities along their axes
+        let vel: [f64; 6] = std::array::from_fn(|w| self.walls.axis_velocity(w));
         let wl = &mut self.wl;
         let (pid, wid) = (&wl.p, &wl.wall);
         let ch = chunk(pid.len());
@@ -829,8 +765,14 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                     let mut vw = V3::zeros();
                     vw[w / 2] = vel[w];
                     let vrel = vw - vm[i].v - (vm[i].w * r).cross(&n);
-                    let out =
-                        kernel::contact(&normal, &tang, &mut hist[q], n, ov, vrel, vm[i].m, dt);
+                    let t = Touch {
+                        overlap: ov,
+                        pair: Pair {
+                            meff: vm[i].m,
+                            reff: r,
+                        },
+                    };
+                    let out = kernel::contact(&normal, &tang, &mut hist[q], n, &t, vrel, dt);
                     force[q] = out.force;
                     ntf[q] = out.ntf;
                     fnormal[q] = out.fnormal;
@@ -917,7 +859,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         }
         self.walls.contacts = counts;
         self.walls
-            .update_servo(&self.sbox, self.normal.stiffness(), self.dt);
+            .update_servo(&self.sbox, self.dt);
         self.timers.walls += t.elapsed();
     }
 
@@ -928,6 +870,19 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         let d = (self.p.x[ib] - self.p.x[ia]) + self.pairs.shift(k);
         let r = d.norm();
         (d / r, r, r - self.p.radius[ia] - self.p.radius[ib])
+    }
+
+    /// Pair k touching with `overlap`, as the laws see it.
+    fn pair_touch(&self, k: usize, overlap: f64) -> Touch {
+        let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
+        let (ma, mb) = (self.p.mass[a], self.p.mass[b]);
+        Touch {
+            overlap,
+            pair: Pair {
+                meff: ma * mb / (ma + mb),
+                reff: kernel::effective_radius::<N, T>(self.p.radius[a], self.p.radius[b]),
+            },
+        }
     }
 
     /// Gap of wall contact k.
@@ -966,7 +921,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             }
             let (n, r, gap) = self.pair_geometry(k);
             if C::ACTIVE {
-                counts[5] += C::quanta(&self.pairs.hist[k].c);
+                counts[5] += liquid::quanta::<C>(&self.pairs.hist[k].c);
                 // every interacting pair is a bond: a contact or a bridge across a gap
                 if !self.pairs.touch[k] {
                     continue;
@@ -983,8 +938,9 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             }
             if gap < 0.0 {
                 counts[1] += 1;
-                acc[1].add(self.normal.energy(-gap));
-                acc[1].add(self.tangential.energy(&self.pairs.hist[k].t));
+                let t = self.pair_touch(k, -gap);
+                acc[1].add(self.normal.energy(&t));
+                acc[1].add(self.tangential.energy(&self.pairs.hist[k].t, &t));
             }
             let f = self.pairs.out[k].f;
             acc[3].add(f.norm());
@@ -1000,8 +956,16 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                 continue;
             }
             counts[2] += 1;
-            acc[1].add(self.normal.energy(-gap));
-            acc[1].add(self.wall_tangential.energy(&self.wl.hist[k]));
+            let i = self.wl.p[k] as usize;
+            let t = Touch {
+                overlap: -gap,
+                pair: Pair {
+                    meff: self.p.mass[i],
+                    reff: self.p.radius[i],
+                },
+            };
+            acc[1].add(self.normal.energy(&t));
+            acc[1].add(self.wall_tangential.energy(&self.wl.hist[k], &t));
             let f = self.wl.force[k];
             acc[3].add(f.norm());
             // σ += −f ⊗ r_c, r_c = (R + δn/2) n from the centre to the contact point
@@ -1050,7 +1014,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             bonds_tensile: counts[4],
             liquid_bridges: counts[5],
             liquid_held: counts[6],
-            quantum: self.cohesion.quantum(),
+            quantum: self.cohesion.liquid().quantum(),
         }
     }
 }
@@ -1154,6 +1118,13 @@ fn pair_range<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             let meff = va.m * vb.m / (va.m + vb.m);
             let wsum = va.w * pa.r + vb.w * pb.r;
             let vrel = vb.v - va.v - wsum.cross(&n);
+            let touch = Touch {
+                overlap: rs - r,
+                pair: Pair {
+                    meff,
+                    reff: kernel::effective_radius::<N, T>(pa.r, pb.r),
+                },
+            };
             let o = if C::ACTIVE {
                 kernel::bonded_contact(
                     &ctx.normal,
@@ -1161,9 +1132,8 @@ fn pair_range<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                     &ctx.coh,
                     &mut hist[q],
                     n,
-                    rs - r,
+                    &touch,
                     vrel,
-                    meff,
                     ctx.dt,
                     (pa.r, pb.r),
                 )
@@ -1173,9 +1143,8 @@ fn pair_range<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                     &ctx.tang,
                     &mut hist[q].t,
                     n,
-                    rs - r,
+                    &touch,
                     vrel,
-                    meff,
                     ctx.dt,
                 )
             };

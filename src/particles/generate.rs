@@ -6,9 +6,17 @@
 //! particles do not depend on the number of ranks or threads.
 
 use super::{Particles, V3};
-use crate::config::SizeDistribution;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
+
+/// Size distribution of generated particles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SizeDistribution {
+    /// Uniform in diameter.
+    Uniform,
+    /// Equal solid volume per size class (pdf ∝ d⁻³).
+    UniformVolume,
+}
 
 /// Why a packing could not be generated.
 #[derive(Debug, Clone, PartialEq)]

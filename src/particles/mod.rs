@@ -2,6 +2,7 @@
 //! now (the domain-decomposition layer appends ghosts after them).
 
 pub mod generate;
+pub mod stress;
 
 use nalgebra::Vector3;
 

@@ -26,7 +26,7 @@ use super::{
 use crate::cd::step::{Cd, StepReport};
 use crate::config::Scene;
 use crate::domain::Comm;
-use crate::md::Stats;
+use crate::stats::Stats;
 
 /// The log's column header of a CD run.
 pub const HEADER: &str = "      step         time    solid_frac     p_wall(Pa)      z       ke(J)      ke/(pV)   unbalanced  sweeps    residual  overlap/d_min  Mci/s  imbalance";
@@ -203,9 +203,7 @@ pub fn run(
                 // triaxial: the two axial walls move inwards at a constant speed
                 cd.walls.imposed = [None; 6];
                 let triaxial = super::triaxial_start(stage, &cd.sbox).map(|(axis, v, t)| {
-                    // CD's wall velocities are along the outward normals
-                    cd.walls.imposed[2 * axis] = Some(-v);
-                    cd.walls.imposed[2 * axis + 1] = Some(-v);
+                    cd.walls.impose_inward(axis, v);
                     t
                 });
                 cd.set_walls(target, wall_mass);
@@ -287,7 +285,7 @@ pub fn run(
                 ci_rate = cd.timers.contact_iterations;
                 good.clone_from(cd);
                 if let Some(t) = &mut triaxial {
-                    t.record(cd.step, cd.time, &cd.wall_stresses(), &cd.sbox);
+                    t.record(cd.step, cd.time, &cd.walls.stresses(&cd.sbox), &cd.sbox);
                 }
             }
             if scene.output.save_every > 0 && cd.step % scene.output.save_every == 0 {
@@ -325,7 +323,7 @@ pub fn run(
             |f| table.write(f),
         )?;
         if let Some(mut t) = triaxial.take() {
-            t.record(cd.step, cd.time, &cd.wall_stresses(), &cd.sbox);
+            t.record(cd.step, cd.time, &cd.walls.stresses(&cd.sbox), &cd.sbox);
             finish_triaxial(&t, si, &stage.name, log, comm, out_dir)?;
             cd.walls.imposed = [None; 6];
         }

@@ -22,11 +22,11 @@ use super::{StageReport, Triaxial, TriaxialRow};
 use crate::config::schema::CheckpointIn;
 use crate::domain::Comm;
 use crate::io::h5::{Column, State, Table};
-use crate::md::checkpoint::{scalar, scalar_table};
-use crate::md::Stats;
+use crate::io::h5::{scalar, scalar_table};
+use crate::stats::Stats;
 
 /// Format version of the `/checkpoint` group.
-pub const FORMAT: u64 = 1;
+pub const FORMAT: u64 = 2;
 /// The progress table.
 pub const PROGRESS: &str = "checkpoint/progress";
 /// The triaxial rows so far.

@@ -9,9 +9,8 @@ use crate::config::{Scene, Stage, StageKind, WallMode};
 use crate::domain::{wall_id, Comm};
 use crate::exact::ExactSum;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State, WetMeta};
-use crate::laws::{CohesionLaw, NormalLaw, TangentialLaw};
+use crate::laws::{CohesionLaw, LiquidLaw, NormalLaw, TangentialLaw};
 use crate::md::{Md, Stats, StepError};
-use crate::walls::Walls;
 
 pub mod cd;
 pub mod checkpoint;
@@ -180,7 +179,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     mean_d: f64,
 ) -> State {
     let nu = stats.solid_fraction;
-    use crate::analysis::stress::{add_contact, scale_by_volume, Side};
+    use crate::particles::stress::{scale_by_volume, Side};
     let p = &md.p;
     let n_own = md.n_own();
     let mut c = ContactRows::default();
@@ -188,7 +187,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     let mut ghost_rows = ContactRows::default();
     let mut pair_row: Vec<Option<(bool, usize)>> = vec![None; md.pairs.a.len()];
     let mut wall_row: Vec<Option<usize>> = vec![None; md.wl.p.len()];
-    let quantum = md.cohesion.quantum();
+    let quantum = md.cohesion.liquid().quantum();
     for k in 0..md.pairs.a.len() {
         let (n, _, gap) = md.pair_geometry(k);
         // a contact, or with cohesion any interacting pair (bridges across a gap too)
@@ -216,7 +215,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             .push(T::history_vector(&md.pairs.hist[k].t).into());
         if C::ACTIVE {
             let h = &md.pairs.hist[k].c;
-            rows.volume.push(C::quanta(h) as f64 * quantum);
+            rows.volume.push(crate::md::liquid::quanta::<C>(h) as f64 * quantum);
             rows.bonded.push(C::bonded(h) as u8);
         }
         pair_row[k] = Some((a >= n_own, rows.i.len() - 1));
@@ -260,16 +259,16 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         let r = p.radius[i];
         let own = &pair_row[md.pairs.a_start[i] as usize..md.pairs.a_start[i + 1] as usize];
         for (_, row) in own.iter().flatten() {
-            add_contact(s, r, &c, *row, Side::I);
+            c.add_to_stress(*row, s, r, Side::I);
         }
         for &e in &entries[start[i] as usize..start[i + 1] as usize] {
             let k = (e >> 2) as usize;
             if e & 3 == crate::neighbor::AS_B {
                 if let Some((ghost, row)) = pair_row[k] {
-                    add_contact(s, r, if ghost { &ghost_rows } else { &c }, row, Side::J);
+                    (if ghost { &ghost_rows } else { &c }).add_to_stress(row, s, r, Side::J);
                 }
             } else if let Some(row) = wall_row[k] {
-                add_contact(s, r, &c, row, Side::I);
+                c.add_to_stress(row, s, r, Side::I);
             }
         }
         scale_by_volume(s, r, nu);
@@ -292,7 +291,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             liquid_volume: md.liquid.volume,
             liquid_bridges: stats.liquid_bridges as f64 * quantum,
             liquid_held: stats.liquid_held as f64 * quantum,
-            distributed: md.cohesion.started(),
+            distributed: md.cohesion.liquid().started(),
         }
     });
     State {
@@ -380,7 +379,6 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         mut all_converged,
     } = checkpoint::Start::of(&mut resume);
     let mut good = md.clone();
-    let kn = md.normal.stiffness();
     let mean_d = mean_diameter(md, comm);
     let wet = C::ACTIVE;
     if wet && !resumed && !scene.stages.iter().any(|s| s.kind == StageKind::Wet) {
@@ -459,7 +457,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                 (start, triaxial)
             }
             None => {
-                let t = start_stage(md, stage, kn);
+                let t = start_stage(md, stage);
                 log.line(&format!(
                     "# stage {} \"{}\": {}",
                     si + 1,
@@ -549,7 +547,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
                     t.record(
                         md.step,
                         md.time,
-                        &wall_stresses(&md.walls, &md.sbox),
+                        &md.walls.stresses(&md.sbox),
                         &md.sbox,
                     );
                 }
@@ -592,7 +590,7 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             t.record(
                 md.step,
                 md.time,
-                &wall_stresses(&md.walls, &md.sbox),
+                &md.walls.stresses(&md.sbox),
                 &md.sbox,
             );
             finish_triaxial(&t, si, &stage.name, log, comm, out_dir)?;
@@ -671,15 +669,12 @@ pub fn run<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
 fn start_stage<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     md: &mut Md<N, T, C>,
     stage: &Stage,
-    kn: f64,
 ) -> Option<Triaxial> {
     let triaxial = triaxial_start(stage, &md.sbox).map(|(axis, v, t)| {
-        // MD's wall velocities are along the axis
-        md.walls.imposed[2 * axis] = Some(v);
-        md.walls.imposed[2 * axis + 1] = Some(-v);
+        md.walls.impose_inward(axis, v);
         t
     });
-    md.walls.update_servo(&md.sbox, kn, md.dt);
+    md.walls.update_servo(&md.sbox, md.dt);
     triaxial
 }
 
@@ -864,10 +859,6 @@ pub(crate) fn write_on_root(
         })));
     }
     Ok(())
-}
-
-fn wall_stresses(walls: &Walls, sbox: &crate::domain::SimBox) -> [f64; 6] {
-    std::array::from_fn(|w| walls.stress(sbox, w))
 }
 
 /// Distributes the liquid now and logs how (collective).

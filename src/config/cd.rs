@@ -1,0 +1,139 @@
+//! The `[cd]` table of a contact-dynamics input, and the MD-only keys refused with it.
+
+use super::schema::Input;
+use super::{Checker, InputError, Method};
+
+/// The contact-dynamics settings of a scene (`[cd]`), SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CdSettings {
+    /// Time step, s.
+    pub dt: f64,
+    /// θ of the scheme.
+    pub theta: f64,
+    /// Alert distance, m (None: 1e-3 of the smallest diameter).
+    pub alert: Option<f64>,
+    /// Share of an existing overlap removed per step, in [0, 1].
+    pub push_out: f64,
+    /// Solver settings (tolerance, criterion, sweep cap, check and exchange intervals).
+    pub solver: crate::cd::nlgs::Settings,
+    /// Mass of a stress-controlled wall, kg (None: the particles' total mass).
+    pub wall_mass: Option<f64>,
+}
+
+/// The `[cd]` table: required with method = "cd", refused otherwise, and the MD-only
+/// tables and keys refused with it.
+pub(super) fn cd_settings(c: &Checker, method: Method, inp: &Input) -> Result<Option<CdSettings>, InputError> {
+    use crate::cd::nlgs::{Criterion, Settings};
+    if method == Method::Md {
+        if inp.cd.is_some() {
+            return Err(c.err(
+                "cd",
+                "the [cd] table belongs to method = \"cd\"; this input has method = \"md\" (its settings are in [md])",
+            ));
+        }
+        return Ok(None);
+    }
+    if inp.md.is_some() {
+        return Err(c.err(
+            "md",
+            "the [md] table belongs to method = \"md\"; a contact-dynamics input has a [cd] table instead",
+        ));
+    }
+    if inp.effects.cohesion {
+        return Err(c.err(
+            "effects.cohesion",
+            "capillary cohesion is available with method = \"md\" only (the wet samples S6 and S7 are MD); allowed with \"cd\": false",
+        ));
+    }
+    for (k, set) in [
+        ("servo_gain", inp.walls.servo_gain.is_some()),
+        ("max_speed", inp.walls.max_speed.is_some()),
+        ("inertial_number", inp.walls.inertial_number.is_some()),
+    ] {
+        if set {
+            return Err(c.err(
+                &format!("walls.{k}"),
+                "belongs to MD's wall servo; in contact dynamics a stress-controlled wall is a rigid body under the force p A (its mass is cd.wall_mass); allowed in [walls] with \"cd\": `friction`",
+            ));
+        }
+    }
+    let Some(t) = &inp.cd else {
+        return Err(c.err(
+            "cd",
+            "is required with method = \"cd\": a [cd] table with at least `dt`, the time step in s",
+        ));
+    };
+    let dt = c.positive(
+        "cd.dt",
+        c.required(
+            "cd.dt",
+            t.dt,
+            "with method = \"cd\": the time step in s, a number > 0",
+        )?,
+    )?;
+    let theta = t.theta.unwrap_or(1.0);
+    if !(0.5..=1.0).contains(&theta) {
+        return Err(c.err("cd.theta", format!("must be in [0.5, 1], got {theta}")));
+    }
+    let alert = match t.alert {
+        Some(a) => Some(c.non_negative("cd.alert", a)?),
+        None => None,
+    };
+    let push_out = t.push_out.unwrap_or(0.0);
+    if !(0.0..=1.0).contains(&push_out) {
+        return Err(c.err(
+            "cd.push_out",
+            format!("must be in [0, 1] (the share of an overlap removed per step), got {push_out}"),
+        ));
+    }
+    let tolerance = t.tolerance.unwrap_or(1e-4);
+    if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 1.0) {
+        return Err(c.err(
+            "cd.tolerance",
+            format!("must be in (0, 1), got {tolerance}"),
+        ));
+    }
+    let criterion = match t.criterion.as_deref().unwrap_or("residual") {
+        "residual" => Criterion::Residual,
+        "change" => Criterion::Change,
+        "both" => Criterion::Both,
+        "max" => Criterion::Max,
+        o => {
+            return Err(c.err(
+                "cd.criterion",
+                format!(
+                "unknown criterion \"{o}\"; allowed: \"residual\", \"change\", \"both\", \"max\""
+            ),
+            ))
+        }
+    };
+    let count = |k: &str, v: Option<u64>, d: u64| -> Result<usize, InputError> {
+        let v = v.unwrap_or(d);
+        if v == 0 || v > u32::MAX as u64 {
+            return Err(c.err(
+                &format!("cd.{k}"),
+                format!("must be an integer in [1, {}], got {v}", u32::MAX),
+            ));
+        }
+        Ok(v as usize)
+    };
+    let solver = Settings {
+        tolerance,
+        max_sweeps: count("max_sweeps", t.max_sweeps, 10_000)?,
+        check_every: count("check_every", t.check_every, 10)?,
+        criterion,
+        exchange_every: count("exchange_every", t.exchange_every, 1)?,
+    };
+    let wall_mass = match t.wall_mass {
+        Some(m) => Some(c.positive("cd.wall_mass", m)?),
+        None => None,
+    };
+    Ok(Some(CdSettings {
+        dt,
+        theta,
+        alert,
+        push_out,
+        solver,
+        wall_mass,
+    }))
+}

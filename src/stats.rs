@@ -1,0 +1,69 @@
+//! The global statistics of a state, in the same terms for both methods (the log's
+//! columns, the stages' equilibrium tests, the stage reports).
+
+/// Global statistics of the current state.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Stats {
+    /// Number of particles.
+    pub n: u64,
+    /// Touching particle pairs.
+    pub pair_contacts: u64,
+    /// Touching wall contacts.
+    pub wall_contacts: u64,
+    /// Kinetic energy (translation and rotation), J.
+    pub ke: f64,
+    /// Translational kinetic energy, J.
+    pub ke_trans: f64,
+    /// Elastic energy, J.
+    pub elastic: f64,
+    /// Mean |net force| over particles / mean |contact force| over contacts.
+    pub unbalanced: f64,
+    /// Coordination number 2 Nc / N.
+    pub coordination: f64,
+    /// Solid fraction.
+    pub solid_fraction: f64,
+    /// Mean active-wall stress, Pa.
+    pub wall_pressure: f64,
+    /// Mean stress Σ V_i p_i / V from the contact virial, wall contacts included, Pa.
+    pub virial_pressure: f64,
+    /// Bonds (interacting pairs: contacts and liquid bridges) with a compressive normal
+    /// force (cohesion on; 0 otherwise).
+    pub bonds_compressive: u64,
+    /// Bonds with a tensile normal force.
+    pub bonds_tensile: u64,
+    /// Liquid on the pairs (bridges, and broken bridges not yet collected), quanta.
+    pub liquid_bridges: u64,
+    /// Liquid held by the particles (not in a bridge), quanta.
+    pub liquid_held: u64,
+    /// Volume of a quantum, m³.
+    pub quantum: f64,
+}
+
+impl Stats {
+    /// Bond coordination (compressive, tensile): bonds per particle, 2 N_b / N each.
+    pub fn bond_coordination(&self) -> (f64, f64) {
+        let n = self.n.max(1) as f64;
+        (
+            2.0 * self.bonds_compressive as f64 / n,
+            2.0 * self.bonds_tensile as f64 / n,
+        )
+    }
+
+    /// Total liquid (bridges plus held), m³.
+    pub fn liquid_volume(&self) -> f64 {
+        (self.liquid_bridges + self.liquid_held) as f64 * self.quantum
+    }
+
+    /// Translational kinetic over elastic energy (infinite with no stored energy). Rotation
+    /// is left out: a rattler spinning without contacts keeps its energy forever (no rolling
+    /// resistance), yet does not disturb the statics.
+    pub fn ke_ratio(&self) -> f64 {
+        if self.elastic > 0.0 {
+            self.ke_trans / self.elastic
+        } else if self.ke_trans == 0.0 {
+            0.0
+        } else {
+            f64::INFINITY
+        }
+    }
+}
