@@ -9,7 +9,8 @@
 use std::time::Instant;
 
 use granmpi::analysis::pdf;
-use granmpi::cd::nlgs::{self, Bodies, Contact, Settings, Velocities};
+use granmpi::cd::contact::{ContactSet, SphereSphere};
+use granmpi::cd::nlgs::{self, Bodies, Settings, Velocities};
 use granmpi::io::csv;
 use granmpi::particles::V3;
 
@@ -40,7 +41,7 @@ fn main() {
             let dist = d.norm();
             let gap = dist - p.radius[a] - p.radius[b];
             if gap < alert {
-                contacts.push(Contact::new(
+                contacts.push(SphereSphere::new(
                     a as u32,
                     b as u32,
                     d / dist,
@@ -66,12 +67,12 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for tol in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {
         let mut vel = free.clone();
-        let mut r = vec![[0.0; 3]; contacts.len()];
+        let mut set = ContactSet::of_spheres(contacts.clone());
         let s = Settings::residual(tol, 10_000, 10);
         let t = Instant::now();
-        let rep = nlgs::solve(&bodies, &mut vel, &contacts, &mut r, &s);
+        let rep = nlgs::solve(&bodies, &mut vel, &mut set, &s);
         let secs = t.elapsed().as_secs_f64();
-        let loaded: Vec<f64> = r.iter().map(|r| r[0]).filter(|&f| f > 0.0).collect();
+        let loaded: Vec<f64> = set.spheres.r.iter().map(|r| r[0]).filter(|&f| f > 0.0).collect();
         let sum: f64 = loaded.iter().sum();
         // the force statistics of the solution: what each digit of tolerance changes
         let mean = sum / loaded.len() as f64;

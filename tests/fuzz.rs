@@ -102,7 +102,7 @@ impl combos::WithLaws for Prepare<'_> {
         tangential: T,
         cohesion: C,
     ) -> Self::Out {
-        app::prepare(
+        app::md::prepare(
             self.scene,
             self.resolved,
             self.particles,
@@ -133,7 +133,7 @@ fn check_scene(scene: &Scene) -> Result<(), String> {
 fn check_packing(scene: &Scene, particles: Particles, sbox: SimBox) -> Result<(), String> {
     match scene.method {
         Method::Cd => {
-            let (cd, _) = app::cd::prepare(scene, particles, sbox);
+            let cd = app::cd::prepare(scene, particles, sbox);
             let cutoff = 2.0 * cd.p.radius_range().1 + cd.params.alert;
             granmpi::neighbor::check_periodic_box(&cd.sbox, cutoff).map_err(|e| e.0)
         }

@@ -10,6 +10,7 @@ use crate::io::h5::{self, Table};
 use crate::laws::{CohesionLaw, TangentialLaw};
 use crate::particles::{Particles, V3};
 use crate::protocol::checkpoint::{Progress, PROGRESS, REPORTS, TRIAXIAL_ROWS};
+use crate::protocol::StageRecord;
 
 /// Input keys that may differ between a checkpoint's input and the restarted one: they
 /// change what is written and when, or how the ranks share the work, never a result.
@@ -294,7 +295,7 @@ pub type MdResume<T, C> = (Table, crate::md::checkpoint::Restore<T, C>);
 pub fn md_resume<T: TangentialLaw, C: CohesionLaw>(
     r: &Restart,
     scene: &Scene,
-) -> Result<(MdResume<T, C>, Progress), String> {
+) -> Result<(MdResume<T, C>, Progress<()>), String> {
     use crate::md::checkpoint as mc;
     let (_, x_build) = mc::read_particles(r.table(mc::PARTICLES)?).map_err(|e| r.bad(e))?;
     let restore =
@@ -305,7 +306,11 @@ pub fn md_resume<T: TangentialLaw, C: CohesionLaw>(
 }
 
 /// The protocol's progress of a checkpoint.
-pub fn progress(r: &Restart, scene: &Scene, kind: &str) -> Result<Progress, String> {
+pub fn progress<R: StageRecord>(
+    r: &Restart,
+    scene: &Scene,
+    kind: &str,
+) -> Result<Progress<R>, String> {
     let names: Vec<String> = scene.stages.iter().map(|s| s.name.clone()).collect();
     Progress::from_tables(
         r.table(PROGRESS)?,

@@ -8,6 +8,7 @@
 //! particles are distributed anew and the impulses still warm-start their contacts (same
 //! physics, other bits).
 
+use super::contact::Key;
 use super::step::{Cd, StepReport};
 use crate::domain::decomp::Decomp;
 use crate::domain::{Comm, SimBox};
@@ -38,16 +39,16 @@ impl Cd {
         let mut t = particle_table(PARTICLES, p, n);
         t.col("rank", 1, Column::U64(vec![comm.rank() as u64; n]));
         let mut tables = vec![t];
-        let (mut keys, mut r) = (Vec::new(), Vec::new());
-        for (k, x) in self.keys.iter().zip(&self.r) {
-            if *x != [0.0; 3] {
-                keys.extend([k.0, k.1]);
-                r.extend(x.map(f64::to_bits));
-            }
+        let (mut keys, mut features, mut r) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, x) in self.warm_start() {
+            keys.extend([k.0, k.1]);
+            features.push(k.2 as u64);
+            r.extend(x.map(f64::to_bits));
         }
-        let m = keys.len() / 2;
+        let m = features.len();
         let mut t = Table::new(CONTACTS, m);
         t.col("ids", 2, Column::U64(keys))
+            .col("feature", 1, Column::U64(features))
             .col("rank", 1, Column::U64(vec![comm.rank() as u64; m]))
             .col("impulse", 3, Column::U64(r));
         tables.push(t);
@@ -194,21 +195,21 @@ impl Cd {
             p.w[i] = wk;
         }
         let ids = contacts.u64s("ids", 2)?;
+        let features = contacts.u64s("feature", 1)?;
         let imp = contacts.u64s("impulse", 3)?;
-        let mut carried: Vec<((u64, u64), [f64; 3])> = Vec::new();
+        let mut carried: Vec<(Key, [f64; 3])> = Vec::new();
         for k in 0..contacts.rows {
             if mine(contacts, k)? {
                 carried.push((
-                    (ids[2 * k], ids[2 * k + 1]),
+                    (ids[2 * k], ids[2 * k + 1], features[k] as u32),
                     std::array::from_fn(|q| f64::from_bits(imp[3 * k + q])),
                 ));
             }
         }
         carried.sort_unstable_by_key(|e| e.0);
         carried.dedup_by_key(|e| e.0);
-        self.keys = carried.iter().map(|e| e.0).collect();
-        self.r = carried.iter().map(|e| e.1).collect();
-        self.contacts.clear();
+        self.resumed = Some(carried);
+        self.contacts = Default::default();
         self.p = p;
         self.halo = Default::default();
         self.halo.n_own = self.p.len();

@@ -7,6 +7,7 @@
 //! (`output`). The stages, `method = "cd"` inputs and the distributed sweep build on it.
 
 pub mod checkpoint;
+pub mod contact;
 pub mod local;
 pub mod nlgs;
 pub mod output;

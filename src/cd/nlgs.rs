@@ -13,21 +13,9 @@
 //! impulses over the last sweep, `Σ|Δr| / Σ|r|`, is reported beside it. Reaching
 //! `max_sweeps` first is reported as not converged, never accepted silently.
 
+use super::contact::{ContactSet, Diagonal, Kind, KindId};
 use super::local;
 use crate::particles::V3;
-
-/// Marks a contact's second body as a fixed obstacle (infinite mass, at rest).
-pub const FIXED: u32 = u32::MAX;
-/// A contact's second body is wall w (0 x lo, 1 x hi, ..., 5 z hi) when it is `WALL0 + w`:
-/// a rigid plane that moves only along its normal, with the inverse mass
-/// `Bodies::wall_inv_mass[w]` (0: fixed).
-pub const WALL0: u32 = u32::MAX - 6;
-
-/// The wall a body index names, if any.
-#[inline]
-pub fn wall_of(b: u32) -> Option<usize> {
-    (WALL0..FIXED).contains(&b).then(|| (b - WALL0) as usize)
-}
 
 /// Inverse masses and inertias of the bodies (borrowed from the particle store).
 #[derive(Debug, Clone, Copy, Default)]
@@ -49,58 +37,6 @@ pub struct Velocities {
     pub w: Vec<V3>,
     /// Each wall's velocity along its outward normal (positive: the box grows).
     pub wall: [f64; 6],
-}
-
-/// One contact: bodies a and b (b may be [`FIXED`]), the local frame (n from a to b, t1,
-/// t2), the arms from each centre to the contact point along n, the friction, and the
-/// normal-velocity bias (the anticipated gap over the step, `g / dt`, or 0).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Contact {
-    /// First body.
-    pub a: u32,
-    /// Second body or [`FIXED`].
-    pub b: u32,
-    /// Normal, from a to b.
-    pub n: V3,
-    /// First tangent.
-    pub t1: V3,
-    /// Second tangent.
-    pub t2: V3,
-    /// Distance from a's centre to the contact point (along +n).
-    pub arm_a: f64,
-    /// Distance from b's centre to the contact point (along −n).
-    pub arm_b: f64,
-    /// Coulomb friction coefficient.
-    pub mu: f64,
-    /// Added to the normal velocity in the Signorini condition (`u_n + bias ≥ 0`).
-    pub bias: f64,
-}
-
-impl Contact {
-    /// A contact with tangents built from n.
-    pub fn new(a: u32, b: u32, n: V3, arm_a: f64, arm_b: f64, mu: f64, bias: f64) -> Self {
-        let (t1, t2) = tangents(&n);
-        Contact {
-            a,
-            b,
-            n,
-            t1,
-            t2,
-            arm_a,
-            arm_b,
-            mu,
-            bias,
-        }
-    }
-}
-
-/// Two unit tangents completing n into a right-handed frame (a fixed rule: the same frame
-/// for the same n on every rank).
-pub fn tangents(n: &V3) -> (V3, V3) {
-    let helper = if n.x.abs() < 0.9 { V3::x() } else { V3::y() };
-    let t1 = n.cross(&helper).normalize();
-    let t2 = n.cross(&t1);
-    (t1, t2)
 }
 
 /// What must fall below the tolerance for a step to have converged.
@@ -183,152 +119,159 @@ pub struct Report {
     pub change: f64,
 }
 
-/// Precomputed inverse Delassus diagonal of each contact.
+/// The Delassus blocks of the contacts, kind by kind.
 #[derive(Debug, Clone, Default)]
-pub struct Delassus {
-    /// 1/w_n.
-    pub inv_wn: Vec<f64>,
-    /// 1/w_t.
-    pub inv_wt: Vec<f64>,
+pub struct Blocks {
+    /// Of the sphere–sphere contacts.
+    pub spheres: Vec<Diagonal>,
+    /// Of the sphere–wall contacts.
+    pub walls: Vec<Diagonal>,
 }
 
-impl Delassus {
-    /// The diagonal blocks of `contacts` on `bodies`.
-    pub fn new(bodies: &Bodies<'_>, contacts: &[Contact]) -> Self {
-        let mut d = Delassus::default();
-        for c in contacts {
-            let (ma, ia) = (
-                bodies.inv_mass[c.a as usize],
-                bodies.inv_inertia[c.a as usize],
-            );
-            // b's inverse mass along n, across n, and inverse inertia: a wall moves along
-            // its normal only
-            let (mb, mtb, ib) = if c.b == FIXED {
-                (0.0, 0.0, 0.0)
-            } else if let Some(w) = wall_of(c.b) {
-                (bodies.wall_inv_mass[w], 0.0, 0.0)
-            } else {
-                let b = c.b as usize;
-                (
-                    bodies.inv_mass[b],
-                    bodies.inv_mass[b],
-                    bodies.inv_inertia[b],
-                )
-            };
-            let wn = ma + mb;
-            let wt = ma + mtb + c.arm_a * c.arm_a * ia + c.arm_b * c.arm_b * ib;
-            d.inv_wn.push(1.0 / wn);
-            d.inv_wt.push(1.0 / wt);
+impl Blocks {
+    /// The blocks of `set` on `bodies`.
+    pub fn new(bodies: &Bodies<'_>, set: &ContactSet) -> Self {
+        Blocks {
+            spheres: set.spheres.c.iter().map(|c| c.block(bodies)).collect(),
+            walls: set.walls.c.iter().map(|c| c.block(bodies)).collect(),
         }
-        d
-    }
-}
-
-/// Local velocity `[u_n + bias, u_t1, u_t2]` of b relative to a at the contact point.
-#[inline]
-fn local_velocity(c: &Contact, vel: &Velocities) -> [f64; 3] {
-    let (a, b) = (c.a as usize, c.b as usize);
-    let pa = vel.v[a] + vel.w[a].cross(&(c.n * c.arm_a));
-    let pb = if c.b == FIXED {
-        V3::zeros()
-    } else if let Some(w) = wall_of(c.b) {
-        c.n * vel.wall[w]
-    } else {
-        vel.v[b] + vel.w[b].cross(&(c.n * -c.arm_b))
-    };
-    let u = pb - pa;
-    [u.dot(&c.n) + c.bias, u.dot(&c.t1), u.dot(&c.t2)]
-}
-
-/// Applies the impulse change `dr` (local) of contact c to the velocities.
-#[inline]
-fn apply(c: &Contact, bodies: &Bodies<'_>, vel: &mut Velocities, dr: [f64; 3]) {
-    let p = c.n * dr[0] + c.t1 * dr[1] + c.t2 * dr[2]; // on b; −p on a
-    let a = c.a as usize;
-    vel.v[a] -= p * bodies.inv_mass[a];
-    vel.w[a] -= (c.n * c.arm_a).cross(&p) * bodies.inv_inertia[a];
-    if let Some(w) = wall_of(c.b) {
-        vel.wall[w] += dr[0] * bodies.wall_inv_mass[w];
-    } else if c.b != FIXED {
-        let b = c.b as usize;
-        vel.v[b] += p * bodies.inv_mass[b];
-        vel.w[b] += (c.n * -c.arm_b).cross(&p) * bodies.inv_inertia[b];
     }
 }
 
 /// Sets the velocities to `free + M⁻¹ Σ H r` (the warm start's velocities).
-pub fn apply_all(bodies: &Bodies<'_>, vel: &mut Velocities, contacts: &[Contact], r: &[[f64; 3]]) {
-    for (c, r) in contacts.iter().zip(r) {
-        apply(c, bodies, vel, *r);
+pub fn apply_all(bodies: &Bodies<'_>, vel: &mut Velocities, set: &ContactSet) {
+    for run in &set.runs {
+        let k = run.range();
+        match run.kind {
+            KindId::Spheres => apply_kind(bodies, vel, &set.spheres.c[k.clone()], &set.spheres.r[k]),
+            KindId::Walls => apply_kind(bodies, vel, &set.walls.c[k.clone()], &set.walls.r[k]),
+        }
     }
 }
 
-/// One Gauss–Seidel sweep; returns `(Σ|Δr|, Σ|r|)` (normal and tangential, 1-norm).
+fn apply_kind<K: Kind>(bodies: &Bodies<'_>, vel: &mut Velocities, c: &[K], r: &[[f64; 3]]) {
+    for (c, r) in c.iter().zip(r) {
+        c.apply(bodies, vel, *r);
+    }
+}
+
+/// One Gauss–Seidel sweep over the contacts in their order; returns `(Σ|Δr|, Σ|r|)` (normal
+/// and tangential, 1-norm).
 pub fn sweep(
     bodies: &Bodies<'_>,
     vel: &mut Velocities,
-    contacts: &[Contact],
-    w: &Delassus,
-    r: &mut [[f64; 3]],
+    set: &mut ContactSet,
+    w: &Blocks,
 ) -> (f64, f64) {
-    let (mut dsum, mut rsum) = (0.0, 0.0);
+    let mut sums = (0.0, 0.0);
+    for run in &set.runs {
+        let k = run.range();
+        match run.kind {
+            KindId::Spheres => sweep_kind(
+                bodies,
+                vel,
+                &set.spheres.c[k.clone()],
+                &w.spheres[k.clone()],
+                &mut set.spheres.r[k],
+                &mut sums,
+            ),
+            KindId::Walls => sweep_kind(
+                bodies,
+                vel,
+                &set.walls.c[k.clone()],
+                &w.walls[k.clone()],
+                &mut set.walls.r[k],
+                &mut sums,
+            ),
+        }
+    }
+    sums
+}
+
+/// The sweep over contacts of one kind, adding to `sums`.
+#[inline]
+fn sweep_kind<K: Kind>(
+    bodies: &Bodies<'_>,
+    vel: &mut Velocities,
+    contacts: &[K],
+    w: &[K::Block],
+    r: &mut [[f64; 3]],
+    sums: &mut (f64, f64),
+) {
+    let (mut dsum, mut rsum) = *sums;
     for k in 0..contacts.len() {
         let c = &contacts[k];
-        let u = local_velocity(c, vel);
+        let u = c.local_velocity(vel);
         let old = r[k];
-        let (iwn, iwt) = (w.inv_wn[k], w.inv_wt[k]);
-        let q = [
-            u[0] - old[0] / iwn,
-            u[1] - old[1] / iwt,
-            u[2] - old[2] / iwt,
-        ];
-        let new = local::solve(q, iwn, iwt, c.mu);
+        let new = c.solve(c.without(u, old, &w[k]), &w[k]);
         let dr = [new[0] - old[0], new[1] - old[1], new[2] - old[2]];
         if dr != [0.0; 3] {
-            apply(c, bodies, vel, dr);
+            c.apply(bodies, vel, dr);
             r[k] = new;
         }
         dsum += dr[0].abs() + dr[1].abs() + dr[2].abs();
         rsum += new[0].abs() + new[1].abs() + new[2].abs();
     }
-    (dsum, rsum)
+    *sums = (dsum, rsum);
 }
 
 /// `‖r − P_K(r − û)‖₂²` over the contacts (absolute, squared).
-pub fn residual2(contacts: &[Contact], vel: &Velocities, r: &[[f64; 3]]) -> f64 {
-    residual2_and_max(contacts, vel, r).0
+pub fn residual2(set: &ContactSet, vel: &Velocities) -> f64 {
+    residual2_and_max(set, vel).0
 }
 
 /// `‖r − P_K(r − û)‖₂²` over the contacts, and the largest contact's squared residual.
-pub fn residual2_and_max(contacts: &[Contact], vel: &Velocities, r: &[[f64; 3]]) -> (f64, f64) {
-    contacts
-        .iter()
-        .zip(r)
-        .map(|(c, r)| local::residual2(*r, local_velocity(c, vel), c.mu))
-        .fold((0.0, 0.0f64), |(s, m), x| (s + x, m.max(x)))
+pub fn residual2_and_max(set: &ContactSet, vel: &Velocities) -> (f64, f64) {
+    let mut acc = (0.0, 0.0f64);
+    for run in &set.runs {
+        let k = run.range();
+        match run.kind {
+            KindId::Spheres => {
+                residual_kind(&set.spheres.c[k.clone()], &set.spheres.r[k], vel, &mut acc)
+            }
+            KindId::Walls => residual_kind(&set.walls.c[k.clone()], &set.walls.r[k], vel, &mut acc),
+        }
+    }
+    acc
+}
+
+fn residual_kind<K: Kind>(c: &[K], r: &[[f64; 3]], vel: &Velocities, acc: &mut (f64, f64)) {
+    for (c, r) in c.iter().zip(r) {
+        let x = local::residual2(*r, c.local_velocity(vel), c.mu());
+        *acc = (acc.0 + x, acc.1.max(x));
+    }
 }
 
 /// `‖q‖₂²` of the local velocities `vel` gives (call it on the free velocities).
-pub fn velocity_norm2(contacts: &[Contact], vel: &Velocities) -> f64 {
-    contacts
-        .iter()
-        .map(|c| {
-            let u = local_velocity(c, vel);
-            u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
-        })
-        .sum::<f64>()
+pub fn velocity_norm2(set: &ContactSet, vel: &Velocities) -> f64 {
+    let mut s = 0.0;
+    for run in &set.runs {
+        let k = run.range();
+        match run.kind {
+            KindId::Spheres => norm_kind(&set.spheres.c[k], vel, &mut s),
+            KindId::Walls => norm_kind(&set.walls.c[k], vel, &mut s),
+        }
+    }
+    s
+}
+
+fn norm_kind<K: Kind>(c: &[K], vel: &Velocities, s: &mut f64) {
+    for c in c {
+        let u = c.local_velocity(vel);
+        *s += u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
+    }
 }
 
 /// Solves the step on one rank: `vel` holds the free velocities on entry and the
-/// end-of-step velocities on return; `r` the warm start on entry and the impulses on return.
+/// end-of-step velocities on return; the set's impulses the warm start on entry and the
+/// impulses on return.
 pub fn solve(
     bodies: &Bodies<'_>,
     vel: &mut Velocities,
-    contacts: &[Contact],
-    r: &mut [[f64; 3]],
+    set: &mut ContactSet,
     s: &Settings,
 ) -> Report {
-    solve_coupled(bodies, vel, contacts, r, s, &mut Alone)
+    solve_coupled(bodies, vel, set, s, &mut Alone)
 }
 
 /// Solves the step with the contacts of this rank, coupled to the other ranks' solves by
@@ -342,16 +285,15 @@ pub fn solve(
 pub fn solve_coupled(
     bodies: &Bodies<'_>,
     vel: &mut Velocities,
-    contacts: &[Contact],
-    r: &mut [[f64; 3]],
+    set: &mut ContactSet,
     s: &Settings,
     coupling: &mut dyn Coupling,
 ) -> Report {
-    let w = Delassus::new(bodies, contacts);
-    let mut g = [velocity_norm2(contacts, vel), contacts.len() as f64];
+    let w = Blocks::new(bodies, set);
+    let mut g = [velocity_norm2(set, vel), set.len() as f64];
     coupling.sum(&mut g);
     let (qn, total) = (g[0].sqrt().max(f64::MIN_POSITIVE), g[1]);
-    apply_all(bodies, vel, contacts, r);
+    apply_all(bodies, vel, set);
     coupling.exchange(vel);
     let mut rep = Report {
         sweeps: 0,
@@ -369,7 +311,7 @@ pub fn solve_coupled(
     let exchange = s.exchange_every.max(1);
     let mut fresh = true;
     while rep.sweeps < s.max_sweeps {
-        let (d, t) = sweep(bodies, vel, contacts, &w, r);
+        let (d, t) = sweep(bodies, vel, set, &w);
         rep.sweeps += 1;
         fresh = false;
         if rep.sweeps % exchange == 0 {
@@ -381,7 +323,7 @@ pub fn solve_coupled(
                 coupling.exchange(vel);
                 fresh = true;
             }
-            let (sum2, max2) = residual2_and_max(contacts, vel, r);
+            let (sum2, max2) = residual2_and_max(set, vel);
             let mut g = [sum2, d, t];
             coupling.sum(&mut g);
             // Max: the largest contact's residual over the RMS free velocity per contact
@@ -412,6 +354,69 @@ pub fn solve_coupled(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cd::contact::{Of, SphereSphere, SphereWall};
+
+    /// A contact of a test's list.
+    #[derive(Clone, Copy)]
+    enum C {
+        S(SphereSphere),
+        W(SphereWall),
+    }
+
+    impl C {
+        fn pair(a: u32, b: u32, n: V3, arm_a: f64, arm_b: f64, mu: f64, bias: f64) -> Self {
+            C::S(SphereSphere::new(a, b, n, arm_a, arm_b, mu, bias))
+        }
+        fn wall(a: u32, w: usize, n: V3, arm: f64, mu: f64, bias: f64) -> Self {
+            C::W(SphereWall::new(a, w, n, arm, mu, bias))
+        }
+        fn mu(&self) -> f64 {
+            match self {
+                C::S(c) => c.mu,
+                C::W(c) => c.mu,
+            }
+        }
+    }
+
+    /// The set of a list, visited in the list's order (keys by position), with impulses `r`.
+    fn set_of(list: &[C], r: &[[f64; 3]]) -> ContactSet {
+        let (mut s, mut w) = (Vec::new(), Vec::new());
+        for (k, c) in list.iter().enumerate() {
+            match c {
+                C::S(c) => s.push(((k as u64, 0, 0), *c)),
+                C::W(c) => w.push(((k as u64, 0, 0), *c)),
+            }
+        }
+        let mut set = ContactSet::new(Of::sorted(s), Of::sorted(w));
+        let warm: Vec<_> = (0..list.len()).map(|k| ((k as u64, 0, 0), r[k])).collect();
+        set.warm_start(&warm);
+        set
+    }
+
+    /// Solves a list's contacts in its order; `r`: the warm start on entry, the impulses on
+    /// return.
+    fn solve_list(
+        b: &Bodies<'_>,
+        vel: &mut Velocities,
+        list: &[C],
+        r: &mut [[f64; 3]],
+        s: &Settings,
+    ) -> Report {
+        let mut set = set_of(list, r);
+        let rep = solve(b, vel, &mut set, s);
+        for (k, (_, _, x)) in set.iter().enumerate() {
+            r[k] = x;
+        }
+        rep
+    }
+
+    fn norm_list(list: &[C], vel: &Velocities) -> f64 {
+        velocity_norm2(&set_of(list, &vec![[0.0; 3]; list.len()]), vel)
+    }
+
+    fn residual_list(list: &[C], vel: &Velocities, r: &[[f64; 3]]) -> (f64, f64) {
+        residual2_and_max(&set_of(list, r), vel)
+    }
 
     fn sphere(m: f64, r: f64) -> (f64, f64) {
         (1.0 / m, 1.0 / (0.4 * m * r * r))
@@ -436,9 +441,9 @@ mod tests {
             ..Default::default()
         };
         let down = V3::new(0.0, 0.0, -1.0);
-        let c = [Contact::new(0, FIXED, down, 0.5, 0.0, mu, 0.0)];
+        let c = [C::wall(0, 4, down, 0.5, mu, 0.0)];
         let mut r = [[0.0; 3]];
-        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        let rep = solve_list(&b, &mut vel, &c, &mut r, &settings());
         assert!(rep.converged, "{rep:?}");
         (vel, r[0])
     }
@@ -479,11 +484,11 @@ mod tests {
             wall: [0.0, 0.0, 0.0, 0.0, 0.0, -1.0],
         };
         let c = [
-            Contact::new(0, WALL0 + 4, V3::new(0.0, 0.0, -1.0), 0.5, 0.0, 0.4, 0.0),
-            Contact::new(0, WALL0 + 5, V3::new(0.0, 0.0, 1.0), 0.5, 0.0, 0.4, 0.0),
+            C::wall(0, 4, V3::new(0.0, 0.0, -1.0), 0.5, 0.4, 0.0),
+            C::wall(0, 5, V3::new(0.0, 0.0, 1.0), 0.5, 0.4, 0.0),
         ];
         let mut r = [[0.0; 3]; 2];
-        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        let rep = solve_list(&b, &mut vel, &c, &mut r, &settings());
         assert!(rep.converged, "{rep:?}");
         assert!(vel.wall[5].abs() < 1e-12 && vel.v[0].norm() < 1e-12);
         assert!(
@@ -494,7 +499,7 @@ mod tests {
 
     /// A column of n equal spheres (mass 1, radius 1/2) on a fixed floor, each with free
     /// velocity −g_dt along z: bodies, velocities, contacts (sphere k on k − 1, n downwards).
-    fn column(n: usize, g_dt: f64) -> (Column, Velocities, Vec<Contact>) {
+    fn column(n: usize, g_dt: f64) -> (Column, Velocities, Vec<C>) {
         let (im, ii) = sphere(1.0, 0.5);
         let b = Column(vec![im; n], vec![ii; n]);
         let vel = Velocities {
@@ -503,9 +508,9 @@ mod tests {
             ..Default::default()
         };
         let down = V3::new(0.0, 0.0, -1.0);
-        let mut c = vec![Contact::new(0, FIXED, down, 0.5, 0.0, 0.4, 0.0)];
+        let mut c = vec![C::wall(0, 4, down, 0.5, 0.4, 0.0)];
         for k in 1..n {
-            c.push(Contact::new(
+            c.push(C::pair(
                 k as u32,
                 (k - 1) as u32,
                 down,
@@ -539,7 +544,7 @@ mod tests {
         let (col, mut vel, c) = column(n, g_dt);
         let b = col.bodies();
         let mut r = vec![[0.0; 3]; n];
-        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        let rep = solve_list(&b, &mut vel, &c, &mut r, &settings());
         assert!(rep.converged, "{rep:?}");
         for (k, rk) in r.iter().enumerate() {
             let expect = (n - k) as f64 * g_dt;
@@ -554,7 +559,7 @@ mod tests {
         }
         // warm started from the solution, it converges at once
         let (_, mut vel, _) = column(n, g_dt);
-        let rep = solve(&b, &mut vel, &c, &mut r, &settings());
+        let rep = solve_list(&b, &mut vel, &c, &mut r, &settings());
         assert_eq!(rep.sweeps, 1, "{rep:?}");
     }
 
@@ -565,7 +570,7 @@ mod tests {
         let b = col.bodies();
         let mut r = vec![[0.0; 3]; n];
         let s = Settings::residual(1e-12, 3, 10);
-        let rep = solve(&b, &mut vel, &c, &mut r, &s);
+        let rep = solve_list(&b, &mut vel, &c, &mut r, &s);
         assert!(
             !rep.converged && rep.sweeps == 3 && rep.residual > 1e-12,
             "{rep:?}"
@@ -579,7 +584,7 @@ mod tests {
         let n = 40;
         let (col, vel0, c) = column(n, 1.0);
         let b = col.bodies();
-        let qrms = (velocity_norm2(&c, &vel0) / n as f64).sqrt();
+        let qrms = (norm_list(&c, &vel0) / n as f64).sqrt();
         let mut runs = Vec::new();
         for criterion in [Criterion::Residual, Criterion::Max] {
             let mut vel = vel0.clone();
@@ -588,9 +593,9 @@ mod tests {
                 criterion,
                 ..Settings::residual(1e-4, 100_000, 1)
             };
-            let rep = solve(&b, &mut vel, &c, &mut r, &s);
+            let rep = solve_list(&b, &mut vel, &c, &mut r, &s);
             assert!(rep.converged, "{criterion:?}: {rep:?}");
-            let (_, max2) = residual2_and_max(&c, &vel, &r);
+            let (_, max2) = residual_list(&c, &vel, &r);
             runs.push((rep.sweeps, max2.sqrt() / qrms));
         }
         assert!(runs[1].1 <= 1e-4, "{runs:?}");
@@ -620,20 +625,19 @@ mod tests {
             .enumerate()
         {
             let below = V3::new(*x, *y, -(0.5f64).sqrt()).normalize();
-            c.push(Contact::new(0, (k + 1) as u32, below, 0.5, 0.5, 0.4, 0.0));
-            c.push(Contact::new(
+            c.push(C::pair(0, (k + 1) as u32, below, 0.5, 0.5, 0.4, 0.0));
+            c.push(C::wall(
                 (k + 1) as u32,
-                FIXED,
+                4,
                 V3::new(0.0, 0.0, -1.0),
                 0.5,
-                0.0,
                 0.4,
                 0.0,
             ));
         }
         let mut r = vec![[0.0; 3]; c.len()];
         let s = Settings::residual(1e-8, 100_000, 10);
-        let rep = solve(&b, &mut vel, &c, &mut r, &s);
+        let rep = solve_list(&b, &mut vel, &c, &mut r, &s);
         assert!(rep.converged, "{rep:?}");
         assert!(r.iter().flatten().all(|v| v.is_finite()));
         // vertical momentum: what the floor gave is what the bodies gained
@@ -646,7 +650,7 @@ mod tests {
             assert!(vel.v[k].z > -1e-9 * g_dt);
         }
         for (k, rk) in r.iter().enumerate() {
-            assert!((rk[1].hypot(rk[2])) <= c[k].mu * rk[0] * (1.0 + 1e-12) + 1e-15);
+            assert!((rk[1].hypot(rk[2])) <= c[k].mu() * rk[0] * (1.0 + 1e-12) + 1e-15);
         }
     }
 }

@@ -2,10 +2,10 @@
 //! of the last step over the step, `f = r / dt` (physics.md §2), so `granmpi analyze` reads a
 //! CD file as it reads an MD one.
 
-use super::nlgs;
 use super::step::{global_sums, Cd};
 use crate::particles::stress::{scale_by_volume, Side};
 use crate::domain::Comm;
+use crate::geometry::sphere_sphere;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State};
 
 impl Cd {
@@ -19,35 +19,31 @@ impl Cd {
         let dt = self.params.dt;
         let mut c = ContactRows::default();
         let mut side_of: Vec<Vec<(usize, Side)>> = vec![Vec::new(); p.len()];
-        for (k, ((ct, key), r)) in self
-            .contacts
-            .iter()
-            .zip(&self.keys)
-            .zip(&self.r)
-            .enumerate()
-        {
-            let a = ct.a as usize;
-            let gap = self.gap(k);
+        for (key, ct, r) in self.contacts.iter() {
+            let a = ct.a() as usize;
+            let gap = self.gap(&ct);
             if r[0] == 0.0 && gap >= 0.0 {
                 continue;
             }
             let row = c.i.len();
+            let n = ct.normal();
+            let (t1, t2) = ct.tangents();
             c.i.push(key.0);
             c.j.push(key.1);
             c.point.push(
                 self.sbox
-                    .wrap(&(p.x[a] + ct.n * (p.radius[a] + 0.5 * gap)))
+                    .wrap(&(p.x[a] + n * sphere_sphere::lever(p.radius[a], gap)))
                     .into(),
             );
-            c.normal.push(ct.n.into());
+            c.normal.push(n.into());
             c.fnormal.push(r[0] / dt);
             // the tangential force on a: the impulse r acts on b
-            c.ft.push((-(ct.t1 * r[1] + ct.t2 * r[2]) / dt).into());
+            c.ft.push((-(t1 * r[1] + t2 * r[2]) / dt).into());
             c.gap.push(gap);
             c.history.push([0.0; 3]);
             side_of[a].push((row, Side::I));
-            if nlgs::wall_of(ct.b).is_none() {
-                side_of[ct.b as usize].push((row, Side::J));
+            if let Some(b) = ct.b() {
+                side_of[b as usize].push((row, Side::J));
             }
         }
         let mut vs = [p.radius[..n_own]

@@ -32,13 +32,16 @@
 
 use std::time::{Duration, Instant};
 
-use super::nlgs::{self, Bodies, Contact, Coupling, Report, Settings, Velocities, WALL0};
+use super::contact::{AnyContact, ContactSet, Impulse, Key, Of, SphereSphere, SphereWall};
+use super::nlgs::{self, Bodies, Coupling, Report, Settings, Velocities};
 use crate::domain::decomp::{self, Decomp};
 use crate::domain::halo::{self, Halo};
 use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
+use crate::geometry::{sphere_sphere, sphere_wall};
 use crate::neighbor::{self, CellGrid, PairList, WallList};
 use crate::particles::{Particles, V3};
+use crate::system::StepError;
 use crate::walls::Walls;
 
 /// Parameters of the CD stepping.
@@ -125,16 +128,16 @@ pub struct Cd {
     pub sbox: SimBox,
     /// Parameters.
     pub params: Params,
-    /// Contacts of the last step (this rank's).
-    pub contacts: Vec<Contact>,
-    /// Their keys (ids; a wall's is `neighbor`'s wall id), sorted.
-    pub keys: Vec<(u64, u64)>,
-    /// Their impulses (local frame n, t1, t2), N·s.
-    pub r: Vec<[f64; 3]>,
+    /// Contacts of the last step (this rank's), with their keys and impulses.
+    pub contacts: ContactSet,
+    /// The impulses a resumed checkpoint gives the first step's warm start, by key.
+    pub(crate) resumed: Option<Vec<(Key, [f64; 3])>>,
     /// The walls.
     pub walls: Walls,
     /// Mass of a stress-controlled wall, kg.
     pub wall_mass: f64,
+    /// The smallest diameter of all ranks' particles, m (the log's unit of overlaps).
+    pub d_min: f64,
     /// Steps done.
     pub step: u64,
     /// Time, s.
@@ -281,11 +284,11 @@ impl Cd {
             p,
             sbox,
             params,
-            contacts: Vec::new(),
-            keys: Vec::new(),
-            r: Vec::new(),
+            contacts: ContactSet::default(),
+            resumed: None,
             walls: Walls::fixed(&sbox),
             wall_mass: 0.0,
+            d_min: 0.0,
             step: 0,
             time: 0.0,
             decomp: Decomp::single(sbox.periodic),
@@ -307,6 +310,15 @@ impl Cd {
     /// Number of particles this rank owns (they come first; ghosts follow).
     pub fn n_own(&self) -> usize {
         self.halo.n_own
+    }
+
+    /// The impulses the next step's warm start takes, by key: the last step's, or those of a
+    /// resumed checkpoint before the first step.
+    pub fn warm_start(&self) -> Vec<(Key, [f64; 3])> {
+        match &self.resumed {
+            Some(w) => w.clone(),
+            None => self.contacts.impulses(),
+        }
     }
 
     /// The imbalance the last balance reached.
@@ -391,23 +403,21 @@ impl Cd {
     /// Distributes the particles at the first call (see [`Cd::distribute`]), then (every step): migration with the
     /// impulses of the contacts (their warm start), load balance when needed, ghosts,
     /// contacts on the current positions with their gap terms, sorted by key. Collective.
-    fn detect(&mut self, comm: &dyn Comm) -> Result<(), String> {
+    fn detect(&mut self, comm: &dyn Comm) -> Result<(), StepError> {
         let (me, size) = (comm.rank(), comm.size());
         self.distribute(comm);
         let n_own = self.halo.n_own;
         self.p.truncate(n_own);
         // the impulses, carried by id to the particles' new owners
-        let mut carried: halo::Carried<V3> = self
-            .keys
+        let warm = self.resumed.take().unwrap_or_else(|| self.contacts.impulses());
+        let mut carried: halo::Carried<Impulse> = warm
             .iter()
-            .zip(&self.r)
-            .filter(|(_, r)| **r != [0.0; 3])
-            .map(|(k, r)| (*k, V3::new(r[0], r[1], r[2])))
+            .map(|(k, r)| ((k.0, k.1), Impulse::new(k.2, r)))
             .collect();
         if size > 1 {
             let mut work = vec![1u64; n_own];
-            for c in &self.contacts {
-                work[c.a as usize] += 1;
+            for (_, c, _) in self.contacts.iter() {
+                work[c.a() as usize] += 1;
             }
             self.imbalance = decomp::imbalance(work.iter().sum(), comm);
             // (and only when it has grown 2% beyond what the last balance reached: an
@@ -433,8 +443,8 @@ impl Cd {
                 &mut halo::Carried::<()>::new(),
                 comm,
             );
-            carried.sort_unstable_by_key(|e| e.0);
-            carried.dedup_by_key(|e| e.0);
+            carried.sort_unstable_by_key(|e| (e.0, e.1.feature));
+            carried.dedup_by_key(|e| (e.0, e.1.feature));
         }
         let n_own = self.p.len();
         let p = &self.p;
@@ -452,7 +462,7 @@ impl Cd {
         let vmax = comm.max_f64(vmax);
         let alert = self.params.alert + 2.0 * vmax * dt;
         let cutoff = 2.0 * self.rmax + alert;
-        neighbor::check_periodic_box(&self.sbox, cutoff).map_err(|e| e.0)?;
+        neighbor::check_periodic_box(&self.sbox, cutoff).map_err(|e| StepError::Grid(e.0))?;
         self.halo
             .build(&mut self.p, &self.decomp, &self.sbox, cutoff, comm);
         let p = &self.p;
@@ -467,8 +477,8 @@ impl Cd {
             .err();
         if let Some(r) = comm.first_rank_with(local.is_some()) {
             return Err(match local {
-                Some(e) if r == me => e,
-                _ => "another rank stopped the run (its message says why)".into(),
+                Some(e) if r == me => StepError::Grid(e),
+                _ => StepError::Remote,
             });
         }
         self.grid.bin(&y);
@@ -478,7 +488,7 @@ impl Cd {
         let bias = |gap: f64, un: f64| {
             (gap.max(0.0) + c * gap.min(0.0) + dt * (1.0 - theta) * un) / (theta * dt)
         };
-        let mut found: Vec<((u64, u64), Contact)> = Vec::new();
+        let mut spheres: Vec<(Key, SphereSphere)> = Vec::new();
         for k in 0..self.pairs.a.len() {
             let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
             // the rank of the lower id solves the contact
@@ -486,80 +496,63 @@ impl Cd {
                 continue;
             }
             let d = p.x[b] + self.pairs.shift(k) - p.x[a];
-            let dist = d.norm();
-            let gap = dist - p.radius[a] - p.radius[b];
-            if gap >= alert {
+            let (ra, rb) = (p.radius[a], p.radius[b]);
+            let c = sphere_sphere::contact(&p.x[a], ra, d, rb);
+            if c.gap >= alert {
                 continue;
             }
-            let n = d / dist;
-            let (arm_a, arm_b) = (p.radius[a] + 0.5 * gap, p.radius[b] + 0.5 * gap);
+            let (n, gap) = (c.normal, c.gap);
+            let (arm_a, arm_b) = (sphere_sphere::lever(ra, gap), sphere_sphere::lever(rb, gap));
             let ua = p.v[a] + p.w[a].cross(&(n * arm_a));
             let ub = p.v[b] + p.w[b].cross(&(n * -arm_b));
             let un = (ub - ua).dot(&n);
-            let c = Contact::new(
-                a as u32,
-                b as u32,
-                n,
-                arm_a,
-                arm_b,
-                self.params.mu,
-                bias(gap, un),
-            );
-            found.push(((p.id[a], p.id[b]), c));
+            spheres.push((
+                (p.id[a], p.id[b], c.feature),
+                SphereSphere::new(
+                    a as u32,
+                    b as u32,
+                    n,
+                    arm_a,
+                    arm_b,
+                    self.params.mu,
+                    bias(gap, un),
+                ),
+            ));
         }
+        let mut walls: Vec<(Key, SphereWall)> = Vec::new();
         for k in 0..self.wall_list.p.len() {
             let i = self.wall_list.p[k] as usize;
             let w = self.wall_list.wall[k] as usize;
-            let n = Walls::normal(w);
-            let (axis, hi) = (w / 2, w % 2 == 1);
-            let face = if hi {
-                self.sbox.hi[axis]
-            } else {
-                self.sbox.lo[axis]
-            };
-            let gap = (face - p.x[i][axis]).abs() - p.radius[i];
-            if gap >= alert {
+            let c = sphere_wall::contact(&p.x[i], p.radius[i], &self.sbox, w);
+            if c.gap >= alert {
                 continue;
             }
-            let arm = p.radius[i] + gap;
+            let n = c.normal;
+            // the contact point is on the wall's surface
+            let arm = p.radius[i] + c.gap;
             let un = self.walls.vel[w] - (p.v[i] + p.w[i].cross(&(n * arm))).dot(&n);
-            let c = Contact::new(
-                i as u32,
-                WALL0 + w as u32,
-                n,
-                arm,
-                0.0,
-                self.params.mu_wall,
-                bias(gap, un),
-            );
-            found.push(((p.id[i], crate::domain::wall_id(w)), c));
+            walls.push((
+                (p.id[i], crate::domain::wall_id(w), c.feature),
+                SphereWall::new(i as u32, w, n, arm, self.params.mu_wall, bias(c.gap, un)),
+            ));
         }
-        found.sort_unstable_by_key(|e| e.0);
+        self.contacts = ContactSet::new(Of::sorted(spheres), Of::sorted(walls));
         // warm start: the impulse the same contact had at the end of the last step
         // (the tangents are a fixed function of n, so a contact's frame turns only as much
         // as its normal does in one step)
         if size == 1 {
-            carried.sort_unstable_by_key(|e| e.0);
+            carried.sort_unstable_by_key(|e| (e.0, e.1.feature));
         }
-        self.r = found
+        let warm: Vec<(Key, [f64; 3])> = carried
             .iter()
-            .map(|(key, _)| {
-                carried
-                    .binary_search_by_key(key, |e| e.0)
-                    .ok()
-                    .map_or([0.0; 3], |k| {
-                        let v = carried[k].1;
-                        [v.x, v.y, v.z]
-                    })
-            })
+            .map(|(k, i)| ((k.0, k.1, i.feature), i.impulse()))
             .collect();
-        self.keys = found.iter().map(|e| e.0).collect();
-        self.contacts = found.into_iter().map(|e| e.1).collect();
+        self.contacts.warm_start(&warm);
         Ok(())
     }
 
     /// One Moreau–Jean step. Collective.
-    pub fn step(&mut self, comm: &dyn Comm) -> Result<StepReport, String> {
+    pub fn step(&mut self, comm: &dyn Comm) -> Result<StepReport, StepError> {
         let t = Instant::now();
         let (dt, theta) = (self.params.dt, self.params.theta);
         self.detect(comm)?;
@@ -594,8 +587,7 @@ impl Cd {
         let solve = nlgs::solve_coupled(
             &bodies,
             &mut vel,
-            &self.contacts,
-            &mut self.r,
+            &mut self.contacts,
             &self.params.solver,
             &mut coupling,
         );
@@ -606,10 +598,7 @@ impl Cd {
             .first_rank_with(!solve.residual.is_finite() || !solve.change.is_finite())
             .is_some()
         {
-            return Err(format!(
-                "step {}: the solver's residual is not finite",
-                self.step
-            ));
+            return Err(StepError::Solver { step: self.step });
         }
         // global sums: [0] net forces m (v⁺ − v⁻) / dt (contacts and gravity together: zero
         // at rest), [1] contact forces |r| / dt, [2] active contacts, [3] of which pairs,
@@ -618,8 +607,8 @@ impl Cd {
         for i in 0..n_own {
             all[0] += self.p.mass[i] * (vel.v[i] - v_old[i]).norm() / dt;
         }
-        for (c, r) in self.contacts.iter().zip(&self.r) {
-            let wall = nlgs::wall_of(c.b);
+        for (_, c, r) in self.contacts.iter() {
+            let wall = c.wall();
             if r[0] > 0.0 {
                 all[1] += (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / dt;
                 all[2] += 1.0;
@@ -681,19 +670,19 @@ impl Cd {
     /// Largest overlap now over this rank's contacts (they include every pair that could
     /// touch).
     pub fn max_overlap(&self) -> f64 {
-        (0..self.contacts.len())
-            .map(|k| -self.gap(k))
+        self.contacts
+            .iter()
+            .map(|(_, c, _)| -self.gap(&c))
             .fold(0.0f64, f64::max)
     }
 
-    /// The gap of contact k on the current positions (negative: overlap), m.
-    pub fn gap(&self, k: usize) -> f64 {
-        let (p, c) = (&self.p, &self.contacts[k]);
-        let a = c.a as usize;
-        match nlgs::wall_of(c.b) {
-            Some(w) => Walls::distance(&self.sbox, w, &p.x[a]) - p.radius[a],
-            None => {
-                let b = c.b as usize;
+    /// The gap of a contact on the current positions (negative: overlap), m.
+    pub fn gap(&self, c: &AnyContact) -> f64 {
+        let p = &self.p;
+        let a = c.a() as usize;
+        match (c.b(), c.wall()) {
+            (Some(b), _) => {
+                let b = b as usize;
                 let l = self.sbox.len();
                 let mut d = p.x[b] - p.x[a];
                 for k in 0..3 {
@@ -703,6 +692,8 @@ impl Cd {
                 }
                 d.norm() - p.radius[a] - p.radius[b]
             }
+            (None, Some(w)) => sphere_wall::gap(&p.x[a], p.radius[a], &self.sbox, w),
+            (None, None) => unreachable!("a contact's second body is a particle or a wall"),
         }
     }
 
@@ -710,7 +701,7 @@ impl Cd {
     /// contacts are those carrying an impulse, `elastic` is 0 (rigid), `unbalanced` is the
     /// last step's, and the virial pressure is `Σ f·l / 3V` over the contacts (l: from a
     /// centre to the contact point and on to the other centre, or the wall). Collective.
-    pub fn stats(&self, comm: &dyn Comm) -> crate::stats::Stats {
+    pub fn stats(&self, comm: &dyn Comm) -> crate::system::Stats {
         let n_own = self.n_own();
         let p = &self.p;
         let dt = self.params.dt;
@@ -727,14 +718,14 @@ impl Cd {
             x[2] += 4.0 / 3.0 * std::f64::consts::PI * p.radius[i].powi(3);
         }
         let mut walls = 0.0;
-        for (c, r) in self.contacts.iter().zip(&self.r) {
+        for (_, c, r) in self.contacts.iter() {
             if r[0] <= 0.0 {
                 continue;
             }
-            let f = (c.n * r[0] + c.t1 * r[1] + c.t2 * r[2]) / dt;
-            let l = c.n * (c.arm_a + c.arm_b);
-            x[3] += f.dot(&l);
-            if nlgs::wall_of(c.b).is_some() {
+            let (t1, t2) = c.tangents();
+            let f = (c.normal() * r[0] + t1 * r[1] + t2 * r[2]) / dt;
+            x[3] += f.dot(&c.branch());
+            if c.wall().is_some() {
                 walls += 1.0;
             }
         }
@@ -745,7 +736,7 @@ impl Cd {
         let n = n[0];
         let vol = self.sbox.volume();
         let pairs = self.last.active_pairs;
-        crate::stats::Stats {
+        crate::system::Stats {
             n,
             pair_contacts: pairs,
             wall_contacts: x[4] as u64,
@@ -763,7 +754,10 @@ impl Cd {
 
     /// Mean normal contact forces of the last step, `r_n / dt`, N.
     pub fn normal_forces(&self) -> Vec<f64> {
-        self.r.iter().map(|r| r[0] / self.params.dt).collect()
+        self.contacts
+            .iter()
+            .map(|(_, _, r)| r[0] / self.params.dt)
+            .collect()
     }
 }
 
@@ -796,11 +790,10 @@ mod tests {
 
     /// Weight below each particle of a resting configuration: Σ r_n/dt on the floor.
     fn floor_force(cd: &Cd) -> f64 {
-        cd.keys
+        cd.contacts
             .iter()
-            .zip(&cd.r)
-            .filter(|(k, _)| k.1 == crate::domain::wall_id(4))
-            .map(|(_, r)| r[0] / cd.params.dt)
+            .filter(|(k, _, _)| k.1 == crate::domain::wall_id(4))
+            .map(|(_, _, r)| r[0] / cd.params.dt)
             .sum()
     }
 
@@ -827,7 +820,8 @@ mod tests {
         }
         let f = cd.normal_forces();
         // the contact under sphere k carries the n − k spheres above it (k = 0: the floor)
-        for (key, fk) in cd.keys.iter().zip(&f) {
+        let keys: Vec<Key> = cd.contacts.iter().map(|e| e.0).collect();
+        for (key, fk) in keys.iter().zip(&f) {
             let below = if key.1 == crate::domain::wall_id(4) {
                 0
             } else {
@@ -867,9 +861,9 @@ mod tests {
             let rep = cd.step(&crate::domain::Serial).unwrap();
             assert!(rep.solve.converged, "{rep:?}");
         }
-        assert!(cd.r.iter().flatten().all(|v| v.is_finite()));
-        for (c, r) in cd.contacts.iter().zip(&cd.r) {
-            assert!(r[0] >= 0.0 && r[1].hypot(r[2]) <= c.mu * r[0] * (1.0 + 1e-9) + 1e-18);
+        for (_, c, r) in cd.contacts.iter() {
+            assert!(r.iter().all(|v| v.is_finite()));
+            assert!(r[0] >= 0.0 && r[1].hypot(r[2]) <= c.mu() * r[0] * (1.0 + 1e-9) + 1e-18);
         }
         let floor = floor_force(&cd);
         assert!(
@@ -925,9 +919,9 @@ mod tests {
             assert!(rep.solve.residual.is_finite(), "{rep:?}");
             assert!(rep.max_overlap < 1e-3 * rs, "{rep:?}");
         }
-        assert!(cd.r.iter().flatten().all(|v| v.is_finite()));
-        for (c, r) in cd.contacts.iter().zip(&cd.r) {
-            assert!(r[0] >= 0.0 && r[1].hypot(r[2]) <= c.mu * r[0] * (1.0 + 1e-9) + 1e-18);
+        for (_, c, r) in cd.contacts.iter() {
+            assert!(r.iter().all(|v| v.is_finite()));
+            assert!(r[0] >= 0.0 && r[1].hypot(r[2]) <= c.mu() * r[0] * (1.0 + 1e-9) + 1e-18);
         }
         // the big sphere may roll off its small support; whatever it does, the floor never
         // carries more than the weight plus the impact of the fall

@@ -21,6 +21,7 @@ use crate::domain::decomp::{self, Decomp};
 use crate::domain::halo::{self, Halo};
 use crate::domain::{Comm, SimBox};
 use crate::exact::ExactSum;
+use crate::geometry::{sphere_sphere, sphere_wall, ContactPoint};
 use crate::laws::{CohesionLaw, LiquidLaw, NormalLaw, Off, Pair, PairHist, TangentialLaw, Touch};
 use crate::neighbor::{self, CellGrid, Gather, PairList, PairOut, WallList, AS_B};
 use crate::particles::{Particles, V3};
@@ -124,56 +125,7 @@ impl Default for Balance {
     }
 }
 
-/// A run-ending condition found during a step.
-#[derive(Debug, Clone, PartialEq)]
-pub enum StepError {
-    /// A particle's state became non-finite.
-    NonFinite {
-        /// Particle id.
-        id: u64,
-        /// Step.
-        step: u64,
-        /// Its position.
-        position: V3,
-    },
-    /// A particle's centre crossed a wall.
-    Escaped {
-        /// Particle id.
-        id: u64,
-        /// Step.
-        step: u64,
-        /// Its position.
-        position: V3,
-        /// Wall index.
-        wall: usize,
-    },
-    /// The neighbour grid could not be built.
-    Grid(String),
-    /// Another rank stopped the run (it reports why).
-    Remote,
-}
-
-impl std::fmt::Display for StepError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            StepError::NonFinite { id, step, position } => write!(
-                f,
-                "particle {id} has a non-finite force or velocity at step {step} (position {:?}); the time step may be too large for the contact stiffness",
-                position.as_slice()
-            ),
-            StepError::Escaped { id, step, position, wall } => write!(
-                f,
-                "particle {id} escaped through wall {wall} ({}) at step {step}, position {:?}",
-                ["x lo", "x hi", "y lo", "y hi", "z lo", "z hi"][*wall],
-                position.as_slice()
-            ),
-            StepError::Grid(m) => write!(f, "{m}"),
-            StepError::Remote => write!(f, "another rank stopped the run (its message says why)"),
-        }
-    }
-}
-
-pub use crate::stats::Stats;
+pub use crate::system::{Stats, StepError};
 
 /// The history of a pair: tangential spring and liquid bridge (each `()` when its slot is off).
 pub type PairHistory<T, C> = PairHist<<T as TangentialLaw>::History, <C as CohesionLaw>::History>;
@@ -233,6 +185,8 @@ pub struct Md<N: NormalLaw, T: TangentialLaw, C: CohesionLaw = Off> {
     pub balances: u64,
     /// Particles that changed rank.
     pub migrated: u64,
+    /// The mean diameter of all ranks' particles, m (the wet scenes' reference pressure).
+    pub mean_d: f64,
     balanced_at: f64,
     distributed: bool,
     rmax: f64,
@@ -304,6 +258,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             imbalance: 1.0,
             balances: 0,
             migrated: 0,
+            mean_d: 0.0,
             balanced_at: f64::INFINITY,
             distributed: false,
             rmax: 0.0,
@@ -753,7 +708,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
                     let i = pid[k] as usize;
                     let w = wid[k] as usize;
                     let r = xr[i].r;
-                    let ov = r - Walls::distance(sbox, w, &xr[i].x);
+                    let ov = sphere_wall::overlap(&xr[i].x, r, sbox, w);
                     if ov <= 0.0 {
                         force[q] = V3::zeros();
                         ntf[q] = V3::zeros();
@@ -863,13 +818,21 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         self.timers.walls += t.elapsed();
     }
 
-    /// Geometry of pair k: (unit normal a → b, distance, gap δn).
+    /// The contact of pair k, and the distance of its centres.
     #[inline]
-    pub fn pair_geometry(&self, k: usize) -> (V3, f64, f64) {
+    pub fn pair_contact(&self, k: usize) -> (ContactPoint, f64) {
         let (ia, ib) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
         let d = (self.p.x[ib] - self.p.x[ia]) + self.pairs.shift(k);
         let r = d.norm();
-        (d / r, r, r - self.p.radius[ia] - self.p.radius[ib])
+        let (ra, rb) = (self.p.radius[ia], self.p.radius[ib]);
+        (sphere_sphere::contact_at(&self.p.x[ia], ra, d, r, rb), r)
+    }
+
+    /// Geometry of pair k: (unit normal a → b, distance, gap δn).
+    #[inline]
+    pub fn pair_geometry(&self, k: usize) -> (V3, f64, f64) {
+        let (c, r) = self.pair_contact(k);
+        (c.normal, r, c.gap)
     }
 
     /// Pair k touching with `overlap`, as the laws see it.
@@ -885,10 +848,17 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         }
     }
 
+    /// The contact of wall contact k.
+    pub fn wall_contact(&self, k: usize) -> ContactPoint {
+        let i = self.wl.p[k] as usize;
+        let w = self.wl.wall[k] as usize;
+        sphere_wall::contact(&self.p.x[i], self.p.radius[i], &self.sbox, w)
+    }
+
     /// Gap of wall contact k.
     pub fn wall_gap(&self, k: usize) -> f64 {
         let i = self.wl.p[k] as usize;
-        Walls::distance(&self.sbox, self.wl.wall[k] as usize, &self.p.x[i]) - self.p.radius[i]
+        sphere_wall::gap(&self.p.x[i], self.p.radius[i], &self.sbox, self.wl.wall[k] as usize)
     }
 
     /// Global statistics (collective).
@@ -1084,7 +1054,7 @@ fn pair_range<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             } else {
                 pa.r + pb.r
             };
-            let now = d.norm_squared() < rs * rs;
+            let now = sphere_sphere::touching(&d, rs);
             idx[nt] = q as u32;
             nt += now as usize;
             if now != touch[q] {
@@ -1110,16 +1080,13 @@ fn pair_range<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             let (ia, ib) = (a[k] as usize, b[k] as usize);
             let (pa, pb) = (&xr[ia], &xr[ib]);
             let d = (pb.x - pa.x) + shifts[sid[k] as usize];
-            let r2 = d.norm_squared();
-            let rs = pa.r + pb.r;
-            let r = r2.sqrt();
-            let n = d * (1.0 / r);
+            let (n, overlap) = sphere_sphere::normal_and_overlap(&d, pa.r + pb.r);
             let (va, vb) = (&vm[ia], &vm[ib]);
             let meff = va.m * vb.m / (va.m + vb.m);
             let wsum = va.w * pa.r + vb.w * pb.r;
             let vrel = vb.v - va.v - wsum.cross(&n);
             let touch = Touch {
-                overlap: rs - r,
+                overlap,
                 pair: Pair {
                     meff,
                     reff: kernel::effective_radius::<N, T>(pa.r, pb.r),

@@ -16,17 +16,15 @@
 //! stage whose last step did not converge is reported NOT CONVERGED.
 
 use std::path::Path;
-use std::time::Instant;
 
-use super::checkpoint::{at_stage_end as checkpoint_at_stage_end, Checkpointer, Due, Progress};
-use super::{
-    criteria_hold, describe_for, finish_triaxial, next_step, stop_if, unconverged_detail,
-    walls_of_stage, write_on_root, Log, Next, RunError, StageReport, WriteFn,
-};
+use super::method::{Method, StageRecord, Terms};
+use super::{write_on_root, Log, RunError};
 use crate::cd::step::{Cd, StepReport};
-use crate::config::Scene;
-use crate::domain::Comm;
-use crate::stats::Stats;
+use crate::config::{Scene, Stage};
+use crate::domain::{Comm, SimBox};
+use crate::io::h5::{State, Table};
+use crate::system::{Stats, StepError};
+use crate::walls::Walls;
 
 /// The log's column header of a CD run.
 pub const HEADER: &str = "      step         time    solid_frac     p_wall(Pa)      z       ke(J)      ke/(pV)   unbalanced  sweeps    residual  overlap/d_min  Mci/s  imbalance";
@@ -45,7 +43,7 @@ fn ke_ratio(s: &Stats, p: f64, volume: f64) -> f64 {
     }
 }
 
-fn log_row(cd: &Cd, s: &Stats, p_ref: f64, d_min: f64, rate: f64) -> String {
+fn log_row(cd: &Cd, s: &Stats, p_ref: f64, rate: f64) -> String {
     let r = &cd.last;
     format!(
         "{:>10} {:>12.6e} {:>13.6} {:>14.6e} {:>6.3} {:>11.4e} {:>12.4e} {:>12.4e} {:>7} {:>11.4e} {:>14.4e} {:>6.2} {:>10.3}",
@@ -59,7 +57,7 @@ fn log_row(cd: &Cd, s: &Stats, p_ref: f64, d_min: f64, rate: f64) -> String {
         s.unbalanced,
         r.solve.sweeps,
         r.solve.residual,
-        r.max_overlap / d_min,
+        r.max_overlap / cd.d_min,
         rate / 1e6,
         cd.imbalance
     )
@@ -73,12 +71,14 @@ fn smallest_diameter(cd: &Cd, comm: &dyn Comm) -> f64 {
     2.0 / comm.max_f64(1.0 / r)
 }
 
-/// One row per step of a stage.
-#[derive(Default)]
-struct StepTable {
+/// The record of a CD stage: a row per step (`cd-steps-<k>.csv`), the steps and sweeps, and
+/// the steps whose solve did not converge.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepTable {
     rows: String,
     steps: u64,
     sweeps: u64,
+    unconverged: u64,
 }
 
 impl StepTable {
@@ -108,300 +108,209 @@ impl StepTable {
     }
 }
 
-fn save(
-    cd: &Cd,
-    scene: &Scene,
-    comm: &dyn Comm,
-    path: &Path,
-    stage: &str,
-    converged: bool,
-    write: &WriteFn,
-) -> Result<(), RunError> {
-    let st = cd.state(&scene.text, stage, converged, comm);
-    write(path, &st).map_err(RunError::Io)
-}
+impl StageRecord for StepTable {
+    fn words(&self) -> Vec<u64> {
+        let mut w = vec![self.steps, self.sweeps, self.unconverged];
+        w.extend(super::checkpoint::text_words(&self.rows));
+        w
+    }
 
-/// Writes a CD checkpoint: the state and the system's and the protocol's tables.
-fn write_checkpoint(
-    cd: &Cd,
-    scene: &Scene,
-    comm: &dyn Comm,
-    ck: &mut Checkpointer,
-    progress: &Progress,
-    stage: &str,
-    converged: bool,
-) -> Result<(), RunError> {
-    let st = cd.state(&scene.text, stage, converged, comm);
-    let mut tables = cd.checkpoint_tables(comm);
-    tables.extend(progress.tables(comm.rank() == 0, "cd"));
-    ck.write_now(&st, &tables, comm).map_err(RunError::Io)
-}
-
-/// Runs every stage of a CD scene on `cd`, writing state files and tables into `out_dir`
-/// and checkpoints by `ck`; `wall_mass` is the mass of a stress-controlled wall; `resume`:
-/// continues from a checkpoint's progress.
-#[allow(clippy::too_many_arguments)]
-pub fn run(
-    cd: &mut Cd,
-    scene: &Scene,
-    comm: &dyn Comm,
-    out_dir: &Path,
-    write: &WriteFn,
-    log: &mut Log,
-    wall_mass: f64,
-    ck: &mut Checkpointer,
-    resume: Option<Progress>,
-) -> Result<Vec<StageReport>, RunError> {
-    let mut resume = resume;
-    let super::checkpoint::Start {
-        first,
-        mut reports,
-        mut last_pressure,
-        mut all_converged,
-    } = super::checkpoint::Start::of(&mut resume);
-    cd.distribute(comm);
-    let mut good = cd.clone();
-    let d_min = smallest_diameter(cd, comm);
-    // the checkpoint at the end of stage si (and the stop a signal asks for)
-    let stage_end = |cd: &Cd, ck: &mut Checkpointer, log: &mut Log, progress: Progress| {
-        let name = &scene.stages[progress.stage - 1].name;
-        checkpoint_at_stage_end(ck, comm, log, cd.step, progress, |ck, p| {
-            write_checkpoint(cd, scene, comm, ck, p, name, p.all_converged)
+    fn from_words(w: &[u64]) -> Result<Self, String> {
+        if w.len() < 4 {
+            return Err(format!("a CD stage record of {} words", w.len()));
+        }
+        Ok(StepTable {
+            steps: w[0],
+            sweeps: w[1],
+            unconverged: w[2],
+            rows: super::checkpoint::words_text(&w[3..])?,
         })
+    }
+}
+
+impl Method for Cd {
+    const NAME: &'static str = "cd";
+    const POLL: u64 = 1;
+    const TERMS: Terms = Terms {
+        walls: "stress-controlled rigid walls",
+        ke_ratio: "ke/(pV)",
     };
-    for (si, stage) in scene.stages.iter().enumerate().skip(first) {
-        let t0 = Instant::now();
-        let in_progress = resume.take().filter(|r| r.start.is_some());
-        let Some((target, equilibrium)) = walls_of_stage(&stage.kind, &mut last_pressure) else {
-            return Err(RunError::Cd(
-                "a \"wet\" stage needs capillary cohesion, which contact dynamics does not have"
-                    .into(),
-                None,
-            ));
-        };
-        let mut table = StepTable::default();
-        let mut unconverged = 0u64;
-        let (start, mut triaxial) = match in_progress {
-            Some(r) => {
-                // the walls (imposed speeds, pressure, mass) are the checkpoint's
-                table.rows = r.text;
-                if let [steps, sweeps, un] = r.method[..] {
-                    (table.steps, table.sweeps, unconverged) = (steps, sweeps, un);
-                }
-                let start = r.start.unwrap_or(cd.step);
+    type Record = StepTable;
+    type Snapshot = Cd;
+
+    /// Shares the particles out; the smallest diameter for the log.
+    fn begin(&mut self, _: &Scene, comm: &dyn Comm, _: &mut Log, _: bool) -> Result<(), RunError> {
+        self.distribute(comm);
+        self.d_min = smallest_diameter(self, comm);
+        Ok(())
+    }
+
+    fn steps(&self) -> u64 {
+        self.step
+    }
+
+    fn time(&self) -> f64 {
+        self.time
+    }
+
+    fn sbox(&self) -> &SimBox {
+        &self.sbox
+    }
+
+    fn walls(&self) -> &Walls {
+        &self.walls
+    }
+
+    fn walls_mut(&mut self) -> &mut Walls {
+        &mut self.walls
+    }
+
+    fn start_walls(&mut self, target: Option<f64>) {
+        self.set_walls(target, self.wall_mass);
+    }
+
+    /// The step, into the table; a step whose solve hit the sweep cap is logged (the first
+    /// ten of a stage).
+    fn step(
+        &mut self,
+        comm: &dyn Comm,
+        table: &mut StepTable,
+        log: &mut Log,
+    ) -> Result<(), StepError> {
+        let rep = Cd::step(self, comm)?;
+        table.push(self.step, self.time, &rep);
+        if !rep.solve.converged {
+            table.unconverged += 1;
+            if table.unconverged <= WARN_STEPS {
                 log.line(&format!(
-                    "# stage {} \"{}\" resumed from the checkpoint at step {} ({} steps done): {}",
-                    si + 1,
-                    stage.name,
-                    cd.step,
-                    cd.step - start,
-                    describe_for(stage, true)
+                    "# WARNING: step {}: the solver did not converge in {} sweeps (residual {:.3e}, change {:.3e}, tolerance {:.1e}){}",
+                    self.step,
+                    rep.solve.sweeps,
+                    rep.solve.residual,
+                    rep.solve.change,
+                    self.params.solver.tolerance,
+                    if table.unconverged == WARN_STEPS { "; further ones are counted at the end of the stage" } else { "" }
                 ));
-                (start, r.triaxial)
-            }
-            None => {
-                // triaxial: the two axial walls move inwards at a constant speed
-                cd.walls.imposed = [None; 6];
-                let triaxial = super::triaxial_start(stage, &cd.sbox).map(|(axis, v, t)| {
-                    cd.walls.impose_inward(axis, v);
-                    t
-                });
-                cd.set_walls(target, wall_mass);
-                log.line(&format!(
-                    "# stage {} \"{}\": {}",
-                    si + 1,
-                    stage.name,
-                    describe_for(stage, true)
-                ));
-                (cd.step, triaxial)
-            }
-        };
-        log.line(HEADER);
-        let mut converged = !equilibrium;
-        let mut stats = cd.stats(comm);
-        let p_ref = |s: &Stats| target.unwrap_or(s.wall_pressure);
-        log.line(&log_row(cd, &stats, p_ref(&stats), d_min, 0.0));
-        let mut t_rate = Instant::now();
-        let mut ci_rate = cd.timers.contact_iterations;
-        loop {
-            match next_step(stage, equilibrium, cd.step - start, &triaxial, &cd.sbox) {
-                Next::Step => {}
-                Next::Stop => break,
-                Next::StopShort => {
-                    converged = false;
-                    break;
-                }
-            }
-            let rep = match cd.step(comm) {
-                Ok(r) => r,
-                Err(e) => {
-                    let file = out_dir.join("last_good.h5");
-                    let st = good.state(
-                        &scene.text,
-                        &format!("last good state before: {e}"),
-                        false,
-                        comm,
-                    );
-                    let saved = write(&file, &st).ok().map(|_| file.display().to_string());
-                    return Err(RunError::Cd(e, saved));
-                }
-            };
-            table.push(cd.step, cd.time, &rep);
-            if !rep.solve.converged {
-                unconverged += 1;
-                if unconverged <= WARN_STEPS {
-                    log.line(&format!(
-                        "# WARNING: step {}: the solver did not converge in {} sweeps (residual {:.3e}, change {:.3e}, tolerance {:.1e}){}",
-                        cd.step,
-                        rep.solve.sweeps,
-                        rep.solve.residual,
-                        rep.solve.change,
-                        cd.params.solver.tolerance,
-                        if unconverged == WARN_STEPS { "; further ones are counted at the end of the stage" } else { "" }
-                    ));
-                }
-            }
-            let done = cd.step - start;
-            let mut checked = false;
-            if equilibrium && done % stage.check_every == 0 {
-                stats = cd.stats(comm);
-                checked = true;
-                let ke = ke_ratio(&stats, p_ref(&stats), cd.sbox.volume());
-                if rep.solve.converged && criteria_hold(stage, &stats, ke, |p| cd.stress_error(p)) {
-                    converged = true;
-                }
-            }
-            let finished = converged && equilibrium;
-            if cd.step % scene.output.log_every == 0 || finished {
-                if !checked {
-                    stats = cd.stats(comm);
-                }
-                let el = t_rate.elapsed().as_secs_f64();
-                let mut ci = [cd.timers.contact_iterations - ci_rate];
-                comm.sum_u64(&mut ci);
-                let rate = if el > 0.0 { ci[0] as f64 / el } else { 0.0 };
-                log.line(&log_row(cd, &stats, p_ref(&stats), d_min, rate));
-                t_rate = Instant::now();
-                ci_rate = cd.timers.contact_iterations;
-                good.clone_from(cd);
-                if let Some(t) = &mut triaxial {
-                    t.record(cd.step, cd.time, &cd.walls.stresses(&cd.sbox), &cd.sbox);
-                }
-            }
-            if scene.output.save_every > 0 && cd.step % scene.output.save_every == 0 {
-                save(
-                    cd,
-                    scene,
-                    comm,
-                    &out_dir.join(format!("state-{:010}.h5", cd.step)),
-                    &stage.name,
-                    all_converged && converged,
-                    write,
-                )?;
-            }
-            if finished {
-                break;
-            }
-            let due = ck.after_step(cd.step, comm);
-            if due != Due::No {
-                let progress = Progress {
-                    method: vec![table.steps, table.sweeps, unconverged],
-                    text: table.rows.clone(),
-                    ..Progress::during(si, start, all_converged, last_pressure, &triaxial, &reports)
-                };
-                write_checkpoint(cd, scene, comm, ck, &progress, &stage.name, all_converged)?;
-                stop_if(due, cd.step, ck, log)?;
             }
         }
-        let stats = cd.stats(comm);
-        if cd.step > start && !cd.last.solve.converged {
-            converged = false;
+        Ok(())
+    }
+
+    fn stats(&mut self, comm: &dyn Comm) -> Stats {
+        Cd::stats(self, comm)
+    }
+
+    /// Kinetic energy over `p V`, p the walls' target or, with fixed walls, their stress.
+    fn ke_ratio(&self, stats: &Stats, target: Option<f64>) -> f64 {
+        ke_ratio(
+            stats,
+            target.unwrap_or(stats.wall_pressure),
+            self.sbox.volume(),
+        )
+    }
+
+    fn step_converged(&self) -> bool {
+        self.last.solve.converged
+    }
+
+    fn header(&self) -> String {
+        HEADER.to_string()
+    }
+
+    fn row(&self, stats: &Stats, target: Option<f64>, rate: f64) -> String {
+        log_row(self, stats, target.unwrap_or(stats.wall_pressure), rate)
+    }
+
+    /// Contact-iterations.
+    fn work(&self) -> u64 {
+        self.timers.contact_iterations
+    }
+
+    /// Contact-iterations per second, summed over the ranks.
+    fn rate(&self, work: u64, _: &Stats, seconds: f64, comm: &dyn Comm) -> f64 {
+        let mut ci = [work];
+        comm.sum_u64(&mut ci);
+        if seconds > 0.0 {
+            ci[0] as f64 / seconds
+        } else {
+            0.0
         }
+    }
+
+    fn state(&mut self, scene: &Scene, stage: &str, converged: bool, comm: &dyn Comm) -> State {
+        Cd::state(self, &scene.text, stage, converged, comm)
+    }
+
+    fn snapshot(&self) -> Cd {
+        self.clone()
+    }
+
+    fn snapshot_into(&self, s: &mut Cd) {
+        s.clone_from(self);
+    }
+
+    fn snapshot_state(&self, s: &mut Cd, scene: &Scene, stage: &str, comm: &dyn Comm) -> State {
+        Cd::state(s, &scene.text, stage, false, comm)
+    }
+
+    fn checkpoint_tables(&mut self, comm: &dyn Comm) -> Vec<Table> {
+        Cd::checkpoint_tables(self, comm)
+    }
+
+    fn wet(&mut self, _: &Scene, _: &dyn Comm, _: &mut Log) -> Result<(), RunError> {
+        Err(RunError::Io(
+            "a \"wet\" stage needs capillary cohesion, which contact dynamics does not have"
+                .into(),
+        ))
+    }
+
+    /// The table `cd-steps-<k>.csv` and its summary line.
+    fn stage_done(
+        &mut self,
+        table: &StepTable,
+        si: usize,
+        stage: &Stage,
+        comm: &dyn Comm,
+        log: &mut Log,
+        out_dir: &Path,
+    ) -> Result<(), RunError> {
         write_on_root(
             comm,
             &out_dir.join(format!("cd-steps-{}.csv", si + 1)),
             |f| table.write(f),
         )?;
-        if let Some(mut t) = triaxial.take() {
-            t.record(cd.step, cd.time, &cd.walls.stresses(&cd.sbox), &cd.sbox);
-            finish_triaxial(&t, si, &stage.name, log, comm, out_dir)?;
-            cd.walls.imposed = [None; 6];
-        }
-        let steps = cd.step - start;
         log.line(&format!(
             "# stage {} \"{}\": {} of {} steps converged within {} sweeps (tolerance {:.1e}); {:.1} sweeps per step on average; table cd-steps-{}.csv",
             si + 1,
             stage.name,
-            steps - unconverged,
-            steps,
-            cd.params.solver.max_sweeps,
-            cd.params.solver.tolerance,
+            table.steps - table.unconverged,
+            table.steps,
+            self.params.solver.max_sweeps,
+            self.params.solver.tolerance,
             table.sweeps as f64 / table.steps.max(1) as f64,
             si + 1
         ));
-        if !converged {
-            all_converged = false;
-            log.line(&format!(
-                "# WARNING: stage {} \"{}\" NOT CONVERGED after {} steps: last step's solve {}, unbalanced {:.3e} (max {:.1e}), ke/(pV) {:.3e} (max {:.1e}){}",
-                si + 1,
-                stage.name,
-                steps,
-                if cd.last.solve.converged { "converged" } else { "did not converge" },
-                stats.unbalanced,
-                stage.max_unbalanced,
-                ke_ratio(&stats, p_ref(&stats), cd.sbox.volume()),
-                stage.max_ke_ratio,
-                unconverged_detail(stage, |p| cd.stress_error(p))
-            ));
-        }
-        let seconds = t0.elapsed().as_secs_f64();
-        log.line(&format!(
-            "# stage {} \"{}\" {} after {} steps, {:.2} s: solid fraction {:.5}, wall pressure {:.6e} Pa, virial pressure {:.6e} Pa, z {:.4}, largest interpenetration {:.3e} d_min",
-            si + 1,
-            stage.name,
-            if converged { if equilibrium { "converged" } else { "done" } } else { "stopped" },
-            steps,
-            seconds,
-            stats.solid_fraction,
-            stats.wall_pressure,
-            stats.virial_pressure,
-            stats.coordination,
-            cd.last.max_overlap / d_min
-        ));
-        if scene.output.save_stages {
-            save(
-                cd,
-                scene,
-                comm,
-                &out_dir.join(format!("stage-{}.h5", si + 1)),
-                &stage.name,
-                all_converged,
-                write,
-            )?;
-        }
-        reports.push(StageReport {
-            name: stage.name.clone(),
-            steps,
-            converged,
-            seconds,
-            stats,
-        });
-        stage_end(
-            cd,
-            ck,
-            log,
-            Progress::after(si, &reports, last_pressure, all_converged),
-        )?;
+        Ok(())
     }
-    let last = super::last_stage_name(scene);
-    save(
-        cd,
-        scene,
-        comm,
-        &out_dir.join("final.h5"),
-        &last,
-        all_converged,
-        write,
-    )?;
-    Ok(reports)
+
+    fn unconverged(&self) -> (&'static str, String) {
+        (
+            "",
+            format!(
+                "last step's solve {}, ",
+                if self.last.solve.converged {
+                    "converged"
+                } else {
+                    "did not converge"
+                }
+            ),
+        )
+    }
+
+    fn closing_detail(&self) -> String {
+        format!(
+            ", largest interpenetration {:.3e} d_min",
+            self.last.max_overlap / self.d_min
+        )
+    }
 }

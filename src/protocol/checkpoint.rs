@@ -18,12 +18,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
-use super::{StageReport, Triaxial, TriaxialRow};
+use super::{StageRecord, StageReport, Triaxial, TriaxialRow};
 use crate::config::schema::CheckpointIn;
 use crate::domain::Comm;
 use crate::io::h5::{Column, State, Table};
 use crate::io::h5::{scalar, scalar_table};
-use crate::stats::Stats;
+use crate::system::Stats;
 
 /// Format version of the `/checkpoint` group.
 pub const FORMAT: u64 = 2;
@@ -37,9 +37,10 @@ pub const REPORTS: &str = "checkpoint/reports";
 /// Writes a checkpoint file (collective): the state part and the extra tables.
 pub type CheckpointFn<'a> = dyn Fn(&Path, &State, &[Table]) -> Result<(), String> + 'a;
 
-/// The protocol's progress: where a resumed run continues.
+/// The protocol's progress: where a resumed run continues; `R` the method's record of the
+/// stage in progress.
 #[derive(Debug, Clone, Default)]
-pub struct Progress {
+pub struct Progress<R> {
     /// The stage in progress, or the next one to start (`start` None); the number of stages
     /// when every stage is done.
     pub stage: usize,
@@ -53,10 +54,8 @@ pub struct Progress {
     pub triaxial: Option<Triaxial>,
     /// The stages done.
     pub reports: Vec<StageReport>,
-    /// The method's per-stage record (CD: the per-step table so far and its counts).
-    pub method: Vec<u64>,
-    /// Text the method keeps for the stage (CD: the rows of `cd-steps-<k>.csv` so far).
-    pub text: String,
+    /// The method's record of the stage in progress (CD: the per-step table so far).
+    pub record: R,
 }
 
 /// Where a run's stage loop starts: from the beginning, or from a checkpoint's progress.
@@ -74,7 +73,7 @@ pub(crate) struct Start {
 impl Start {
     /// The start of a run resumed from `resume` (its reports are taken; the rest, the stage
     /// in progress, stays for the stage loop), or of a new run.
-    pub fn of(resume: &mut Option<Progress>) -> Self {
+    pub fn of<R>(resume: &mut Option<Progress<R>>) -> Self {
         Start {
             first: resume.as_ref().map_or(0, |r| r.stage),
             reports: resume
@@ -129,7 +128,8 @@ fn stats_of(w: &[u64]) -> Stats {
     }
 }
 
-fn text_words(s: &str) -> Vec<u64> {
+/// A text as words: its length in bytes, then its bytes eight to a word.
+pub(crate) fn text_words(s: &str) -> Vec<u64> {
     let b = s.as_bytes();
     let mut w = vec![b.len() as u64];
     w.extend(b.chunks(8).map(|c| {
@@ -140,7 +140,8 @@ fn text_words(s: &str) -> Vec<u64> {
     w
 }
 
-fn words_text(w: &[u64]) -> Result<String, String> {
+/// The text of [`text_words`].
+pub(crate) fn words_text(w: &[u64]) -> Result<String, String> {
     let n = *w.first().ok_or("an empty text")? as usize;
     if n > 8 * (w.len() - 1) {
         return Err(format!("a text of {n} bytes in {} words", w.len() - 1));
@@ -153,7 +154,7 @@ fn words_text(w: &[u64]) -> Result<String, String> {
     String::from_utf8(b).map_err(|e| e.to_string())
 }
 
-impl Progress {
+impl<R: StageRecord> Progress<R> {
     /// The progress after stage `si` ended: the next stage starts.
     pub fn after(
         si: usize,
@@ -217,12 +218,12 @@ impl Progress {
                         ]
                     }),
                 ),
-                ("method_state", {
-                    let mut m = vec![self.method.len() as u64];
-                    m.extend(&self.method);
+                ("record", {
+                    let w = self.record.words();
+                    let mut m = vec![w.len() as u64];
+                    m.extend(w);
                     m
                 }),
-                ("text", text_words(&self.text)),
             ],
         )];
         let rows = tri.map_or(&[][..], |t| &t.rows[..]);
@@ -327,9 +328,9 @@ impl Progress {
                 stats: stats_of(&r[3..]),
             })
             .collect();
-        let m = scalar_any(scalars, "method_state")?;
+        let m = scalar_any(scalars, "record")?;
         if m.is_empty() || m[0] as usize != m.len() - 1 {
-            return Err("/checkpoint/progress/method_state has a wrong length".into());
+            return Err("/checkpoint/progress/record has a wrong length".into());
         }
         Ok(Progress {
             stage,
@@ -338,8 +339,7 @@ impl Progress {
             last_pressure: (lp[0] != 0).then(|| f(lp[1])),
             triaxial,
             reports,
-            method: m[1..].to_vec(),
-            text: words_text(scalar_any(scalars, "text")?)?,
+            record: R::from_words(&m[1..])?,
         })
     }
 }
@@ -402,13 +402,13 @@ pub fn signal_name(s: usize) -> &'static str {
 
 /// At the end of a stage: the checkpoint the policy or an agreed signal asks for (`write`
 /// writes it, collective), then the stop a signal asks for.
-pub(crate) fn at_stage_end(
+pub(crate) fn at_stage_end<R>(
     ck: &mut Checkpointer,
     comm: &dyn Comm,
     log: &mut super::Log,
     step: u64,
-    progress: Progress,
-    write: impl FnOnce(&mut Checkpointer, &Progress) -> Result<(), super::RunError>,
+    progress: Progress<R>,
+    write: impl FnOnce(&mut Checkpointer, &Progress<R>) -> Result<(), super::RunError>,
 ) -> Result<(), super::RunError> {
     let due = ck.agree(comm);
     if ck.policy.at_stage_end || due != Due::No {

@@ -1,5 +1,8 @@
-//! The global statistics of a state, in the same terms for both methods (the log's
-//! columns, the stages' equilibrium tests, the stage reports).
+//! What both methods share of a running system: the global statistics of a state, in the
+//! same terms for MD and CD (the log's columns, the stages' equilibrium tests, the stage
+//! reports), and the errors that end a step.
+
+use crate::particles::V3;
 
 /// Global statistics of the current state.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -64,6 +67,63 @@ impl Stats {
             0.0
         } else {
             f64::INFINITY
+        }
+    }
+}
+
+/// A run-ending condition found during a step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepError {
+    /// A particle's state became non-finite.
+    NonFinite {
+        /// Particle id.
+        id: u64,
+        /// Step.
+        step: u64,
+        /// Its position.
+        position: V3,
+    },
+    /// A particle's centre crossed a wall.
+    Escaped {
+        /// Particle id.
+        id: u64,
+        /// Step.
+        step: u64,
+        /// Its position.
+        position: V3,
+        /// Wall index.
+        wall: usize,
+    },
+    /// The neighbour grid could not be built.
+    Grid(String),
+    /// The contact-dynamics solver's residual is not finite.
+    Solver {
+        /// Step.
+        step: u64,
+    },
+    /// Another rank stopped the run (it reports why).
+    Remote,
+}
+
+impl std::fmt::Display for StepError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StepError::NonFinite { id, step, position } => write!(
+                f,
+                "particle {id} has a non-finite force or velocity at step {step} (position {:?}); the time step may be too large for the contact stiffness",
+                position.as_slice()
+            ),
+            StepError::Escaped { id, step, position, wall } => write!(
+                f,
+                "particle {id} escaped through wall {wall} ({}) at step {step}, position {:?}",
+                ["x lo", "x hi", "y lo", "y hi", "z lo", "z hi"][*wall],
+                position.as_slice()
+            ),
+            StepError::Grid(m) => write!(f, "{m}"),
+            StepError::Solver { step } => {
+                write!(f, "step {step}: the solver's residual is not finite")
+            }
+            StepError::Remote => write!(f, "another rank stopped the run (its message says why)"),
         }
     }
 }

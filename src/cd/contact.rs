@@ -1,0 +1,642 @@
+//! The contacts of a CD step, one Vec per kind (as rapier keeps its constraints): each kind
+//! knows its bodies, its local frame and lever arms, its Delassus block and how to solve its
+//! local problem, so that a solver loop handles one kind with no per-contact dispatch.
+//!
+//! - [`SphereSphere`]: two spheres; the contact point lies on the line of centres, the lever
+//!   arms are along the normal, and the Delassus block is diagonal and isotropic in the
+//!   tangent plane: the local problem has the exact closed-form solution of `local`;
+//! - [`SphereWall`]: a sphere against a wall, a rigid plane that moves along its normal only
+//!   (its inverse mass 0 when fixed): one body with a rotation, the same diagonal block.
+//!
+//! A general contact (two polyhedra: a full 3×3 block, lever arms off the normal) is a kind of
+//! its own: an implementation of [`Kind`] with its own `Block` and local solver, a Vec in
+//! [`ContactSet`], and its arms in the two `match`es over [`KindId`].
+//!
+//! **Keys and order.** Every contact has a key `(id a, id b or wall id, feature)`: the
+//! particles' ids, so that it is the same on every rank and across steps (the warm start
+//! finds last step's impulse by it), and the feature of the shape pair (0 for the pairs with
+//! one contact point). The Gauss–Seidel sweep visits the contacts of all kinds in key order,
+//! as runs of consecutive contacts of one kind ([`ContactSet::runs`]): the order a contact
+//! list sorted by key would give, whatever the kinds.
+
+use super::local;
+use crate::domain::History;
+use super::nlgs::{Bodies, Velocities};
+use crate::particles::V3;
+
+/// A contact's key: (id of a, id of b or the wall's id, feature).
+pub type Key = (u64, u64, u32);
+
+/// The local velocity `[u_n + bias, u_t1, u_t2]` of a contact and what changes it.
+pub trait Kind: Copy + Send + Sync + std::fmt::Debug {
+    /// The contact's Delassus block (or what the local solver needs of it).
+    type Block: Copy + Send + Sync + Default + std::fmt::Debug;
+    /// The block on `bodies`.
+    fn block(&self, bodies: &Bodies<'_>) -> Self::Block;
+    /// The local velocity of b relative to a at the contact point, its normal part with the
+    /// anticipated gap (`u_n + bias`).
+    fn local_velocity(&self, vel: &Velocities) -> [f64; 3];
+    /// The velocity without the contact's impulse `r`: `q = u − W r`.
+    fn without(&self, u: [f64; 3], r: [f64; 3], w: &Self::Block) -> [f64; 3];
+    /// The exact (or converged) solution of the local problem for `q`.
+    fn solve(&self, q: [f64; 3], w: &Self::Block) -> [f64; 3];
+    /// Applies the impulse change `dr` (local frame) to the bodies' velocities.
+    fn apply(&self, bodies: &Bodies<'_>, vel: &mut Velocities, dr: [f64; 3]);
+    /// The friction coefficient.
+    fn mu(&self) -> f64;
+    /// The first body.
+    fn a(&self) -> u32;
+    /// The normal, from a to b.
+    fn normal(&self) -> V3;
+    /// The two tangents.
+    fn tangents(&self) -> (V3, V3);
+    /// The branch vector: from a's centre through the contact point to b's centre (to the
+    /// wall's surface for a wall): what the virial of the contact force sums.
+    fn branch(&self) -> V3;
+}
+
+/// The inverse diagonal of an isotropic diagonal Delassus block, `1/w_n`, `1/w_t`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Diagonal {
+    /// 1/w_n.
+    pub inv_wn: f64,
+    /// 1/w_t.
+    pub inv_wt: f64,
+}
+
+#[inline(always)]
+fn without_diagonal(u: [f64; 3], r: [f64; 3], w: &Diagonal) -> [f64; 3] {
+    [
+        u[0] - r[0] / w.inv_wn,
+        u[1] - r[1] / w.inv_wt,
+        u[2] - r[2] / w.inv_wt,
+    ]
+}
+
+/// A contact between two spheres a and b (indices into the bodies): the local frame (n from
+/// a to b, t1, t2), the distances from each centre to the contact point along n, the
+/// friction, and the normal-velocity bias (the anticipated gap over the step, or 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SphereSphere {
+    /// First body.
+    pub a: u32,
+    /// Second body.
+    pub b: u32,
+    /// Normal, from a to b.
+    pub n: V3,
+    /// First tangent.
+    pub t1: V3,
+    /// Second tangent.
+    pub t2: V3,
+    /// Distance from a's centre to the contact point (along +n).
+    pub arm_a: f64,
+    /// Distance from b's centre to the contact point (along −n).
+    pub arm_b: f64,
+    /// Coulomb friction coefficient.
+    pub mu: f64,
+    /// Added to the normal velocity in the Signorini condition (`u_n + bias ≥ 0`).
+    pub bias: f64,
+}
+
+impl SphereSphere {
+    /// A contact with tangents built from n.
+    pub fn new(a: u32, b: u32, n: V3, arm_a: f64, arm_b: f64, mu: f64, bias: f64) -> Self {
+        let (t1, t2) = tangents(&n);
+        SphereSphere {
+            a,
+            b,
+            n,
+            t1,
+            t2,
+            arm_a,
+            arm_b,
+            mu,
+            bias,
+        }
+    }
+
+    /// The lever arm from a's centre to the contact point.
+    #[inline(always)]
+    pub fn lever_a(&self) -> V3 {
+        self.n * self.arm_a
+    }
+
+    /// The lever arm from b's centre to the contact point.
+    #[inline(always)]
+    pub fn lever_b(&self) -> V3 {
+        self.n * -self.arm_b
+    }
+}
+
+impl Kind for SphereSphere {
+    type Block = Diagonal;
+
+    #[inline(always)]
+    fn block(&self, bodies: &Bodies<'_>) -> Diagonal {
+        let (a, b) = (self.a as usize, self.b as usize);
+        let (ma, ia) = (bodies.inv_mass[a], bodies.inv_inertia[a]);
+        let (mb, ib) = (bodies.inv_mass[b], bodies.inv_inertia[b]);
+        let wn = ma + mb;
+        let wt = ma + mb + self.arm_a * self.arm_a * ia + self.arm_b * self.arm_b * ib;
+        Diagonal {
+            inv_wn: 1.0 / wn,
+            inv_wt: 1.0 / wt,
+        }
+    }
+
+    #[inline(always)]
+    fn local_velocity(&self, vel: &Velocities) -> [f64; 3] {
+        let (a, b) = (self.a as usize, self.b as usize);
+        let pa = vel.v[a] + vel.w[a].cross(&self.lever_a());
+        let pb = vel.v[b] + vel.w[b].cross(&self.lever_b());
+        let u = pb - pa;
+        [u.dot(&self.n) + self.bias, u.dot(&self.t1), u.dot(&self.t2)]
+    }
+
+    #[inline(always)]
+    fn without(&self, u: [f64; 3], r: [f64; 3], w: &Diagonal) -> [f64; 3] {
+        without_diagonal(u, r, w)
+    }
+
+    #[inline(always)]
+    fn solve(&self, q: [f64; 3], w: &Diagonal) -> [f64; 3] {
+        local::solve(q, w.inv_wn, w.inv_wt, self.mu)
+    }
+
+    #[inline(always)]
+    fn apply(&self, bodies: &Bodies<'_>, vel: &mut Velocities, dr: [f64; 3]) {
+        let p = self.n * dr[0] + self.t1 * dr[1] + self.t2 * dr[2]; // on b; −p on a
+        let (a, b) = (self.a as usize, self.b as usize);
+        vel.v[a] -= p * bodies.inv_mass[a];
+        vel.w[a] -= self.lever_a().cross(&p) * bodies.inv_inertia[a];
+        vel.v[b] += p * bodies.inv_mass[b];
+        vel.w[b] += self.lever_b().cross(&p) * bodies.inv_inertia[b];
+    }
+
+    fn mu(&self) -> f64 {
+        self.mu
+    }
+    fn a(&self) -> u32 {
+        self.a
+    }
+    fn normal(&self) -> V3 {
+        self.n
+    }
+    fn tangents(&self) -> (V3, V3) {
+        (self.t1, self.t2)
+    }
+    fn branch(&self) -> V3 {
+        self.n * (self.arm_a + self.arm_b)
+    }
+}
+
+/// A contact between sphere a and wall `wall` (0 x lo, 1 x hi, ..., 5 z hi): a rigid plane
+/// that moves along its normal only, with the inverse mass `Bodies::wall_inv_mass[wall]` (0:
+/// fixed) and the velocity `Velocities::wall[wall]` along its outward normal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SphereWall {
+    /// The sphere.
+    pub a: u32,
+    /// The wall.
+    pub wall: u32,
+    /// Normal, from the sphere to the wall.
+    pub n: V3,
+    /// First tangent.
+    pub t1: V3,
+    /// Second tangent.
+    pub t2: V3,
+    /// Distance from the sphere's centre to the contact point on the wall (along +n).
+    pub arm: f64,
+    /// Coulomb friction coefficient.
+    pub mu: f64,
+    /// Added to the normal velocity in the Signorini condition.
+    pub bias: f64,
+}
+
+impl SphereWall {
+    /// A contact with tangents built from n.
+    pub fn new(a: u32, wall: usize, n: V3, arm: f64, mu: f64, bias: f64) -> Self {
+        let (t1, t2) = tangents(&n);
+        SphereWall {
+            a,
+            wall: wall as u32,
+            n,
+            t1,
+            t2,
+            arm,
+            mu,
+            bias,
+        }
+    }
+
+    /// The lever arm from the sphere's centre to the contact point.
+    #[inline(always)]
+    pub fn lever_a(&self) -> V3 {
+        self.n * self.arm
+    }
+}
+
+impl Kind for SphereWall {
+    type Block = Diagonal;
+
+    #[inline(always)]
+    fn block(&self, bodies: &Bodies<'_>) -> Diagonal {
+        let a = self.a as usize;
+        let (ma, ia) = (bodies.inv_mass[a], bodies.inv_inertia[a]);
+        // a wall moves along its normal only: no inverse mass across it, no rotation
+        let wn = ma + bodies.wall_inv_mass[self.wall as usize];
+        let wt = ma + self.arm * self.arm * ia;
+        Diagonal {
+            inv_wn: 1.0 / wn,
+            inv_wt: 1.0 / wt,
+        }
+    }
+
+    #[inline(always)]
+    fn local_velocity(&self, vel: &Velocities) -> [f64; 3] {
+        let a = self.a as usize;
+        let pa = vel.v[a] + vel.w[a].cross(&self.lever_a());
+        let pb = self.n * vel.wall[self.wall as usize];
+        let u = pb - pa;
+        [u.dot(&self.n) + self.bias, u.dot(&self.t1), u.dot(&self.t2)]
+    }
+
+    #[inline(always)]
+    fn without(&self, u: [f64; 3], r: [f64; 3], w: &Diagonal) -> [f64; 3] {
+        without_diagonal(u, r, w)
+    }
+
+    #[inline(always)]
+    fn solve(&self, q: [f64; 3], w: &Diagonal) -> [f64; 3] {
+        local::solve(q, w.inv_wn, w.inv_wt, self.mu)
+    }
+
+    #[inline(always)]
+    fn apply(&self, bodies: &Bodies<'_>, vel: &mut Velocities, dr: [f64; 3]) {
+        let p = self.n * dr[0] + self.t1 * dr[1] + self.t2 * dr[2]; // on the wall; −p on a
+        let a = self.a as usize;
+        vel.v[a] -= p * bodies.inv_mass[a];
+        vel.w[a] -= self.lever_a().cross(&p) * bodies.inv_inertia[a];
+        let w = self.wall as usize;
+        vel.wall[w] += dr[0] * bodies.wall_inv_mass[w];
+    }
+
+    fn mu(&self) -> f64 {
+        self.mu
+    }
+    fn a(&self) -> u32 {
+        self.a
+    }
+    fn normal(&self) -> V3 {
+        self.n
+    }
+    fn tangents(&self) -> (V3, V3) {
+        (self.t1, self.t2)
+    }
+    fn branch(&self) -> V3 {
+        self.n * self.arm
+    }
+}
+
+/// Two unit tangents completing n into a right-handed frame (a fixed rule: the same frame
+/// for the same n on every rank).
+pub fn tangents(n: &V3) -> (V3, V3) {
+    let helper = if n.x.abs() < 0.9 { V3::x() } else { V3::y() };
+    let t1 = n.cross(&helper).normalize();
+    let t2 = n.cross(&t1);
+    (t1, t2)
+}
+
+/// An impulse carried by its contact's ids to the particles' new owners (the warm start of
+/// the next step, in halo messages and checkpoints): the feature of its key and the impulse.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Impulse {
+    /// The feature of the contact's key.
+    pub feature: u32,
+    /// The impulse (local frame), N·s.
+    pub r: V3,
+}
+
+impl Impulse {
+    /// The impulse `r` of a contact with this feature.
+    pub fn new(feature: u32, r: &[f64; 3]) -> Self {
+        Impulse {
+            feature,
+            r: V3::new(r[0], r[1], r[2]),
+        }
+    }
+
+    /// The impulse as the solver holds it.
+    pub fn impulse(&self) -> [f64; 3] {
+        [self.r.x, self.r.y, self.r.z]
+    }
+}
+
+impl History for Impulse {
+    const WORDS: usize = 4;
+    fn encode(&self, out: &mut Vec<u64>) {
+        out.push(self.feature as u64);
+        self.r.encode(out);
+    }
+    fn decode(w: &[u64]) -> Self {
+        Impulse {
+            feature: w[0] as u32,
+            r: V3::decode(&w[1..4]),
+        }
+    }
+}
+
+/// The contacts of one kind: the constraints, their keys and their impulses (local frame
+/// n, t1, t2, N·s), index by index.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Of<K> {
+    /// The contacts.
+    pub c: Vec<K>,
+    /// Their keys, sorted.
+    pub key: Vec<Key>,
+    /// Their impulses.
+    pub r: Vec<[f64; 3]>,
+}
+
+impl<K> Default for Of<K> {
+    fn default() -> Self {
+        Of {
+            c: Vec::new(),
+            key: Vec::new(),
+            r: Vec::new(),
+        }
+    }
+}
+
+impl<K> Of<K> {
+    /// From contacts with their keys, sorted by key, with no impulse yet.
+    pub fn sorted(mut found: Vec<(Key, K)>) -> Self {
+        found.sort_unstable_by_key(|e| e.0);
+        Of {
+            r: vec![[0.0; 3]; found.len()],
+            key: found.iter().map(|e| e.0).collect(),
+            c: found.into_iter().map(|e| e.1).collect(),
+        }
+    }
+
+    /// Number of contacts.
+    pub fn len(&self) -> usize {
+        self.c.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.c.is_empty()
+    }
+}
+
+/// The kinds of contact.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KindId {
+    /// [`SphereSphere`].
+    Spheres,
+    /// [`SphereWall`].
+    Walls,
+}
+
+/// Consecutive contacts of one kind in the sweep order: `kind`'s contacts `start..end`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Run {
+    /// The kind.
+    pub kind: KindId,
+    /// First contact.
+    pub start: u32,
+    /// One past the last.
+    pub end: u32,
+}
+
+impl Run {
+    /// The run's range of contacts.
+    pub fn range(&self) -> std::ops::Range<usize> {
+        self.start as usize..self.end as usize
+    }
+}
+
+/// One contact of any kind, as the code that is not the solver sees it.
+#[derive(Debug, Clone, Copy)]
+pub enum AnyContact<'a> {
+    /// Two spheres.
+    Spheres(&'a SphereSphere),
+    /// A sphere and a wall.
+    Wall(&'a SphereWall),
+}
+
+impl AnyContact<'_> {
+    /// The first body.
+    pub fn a(&self) -> u32 {
+        match self {
+            AnyContact::Spheres(c) => c.a,
+            AnyContact::Wall(c) => c.a,
+        }
+    }
+
+    /// The second body, a particle (None: a wall).
+    pub fn b(&self) -> Option<u32> {
+        match self {
+            AnyContact::Spheres(c) => Some(c.b),
+            AnyContact::Wall(_) => None,
+        }
+    }
+
+    /// The wall, if the second body is one.
+    pub fn wall(&self) -> Option<usize> {
+        match self {
+            AnyContact::Spheres(_) => None,
+            AnyContact::Wall(c) => Some(c.wall as usize),
+        }
+    }
+
+    /// The normal, from a to b.
+    pub fn normal(&self) -> V3 {
+        match self {
+            AnyContact::Spheres(c) => c.normal(),
+            AnyContact::Wall(c) => c.normal(),
+        }
+    }
+
+    /// The tangents.
+    pub fn tangents(&self) -> (V3, V3) {
+        match self {
+            AnyContact::Spheres(c) => c.tangents(),
+            AnyContact::Wall(c) => c.tangents(),
+        }
+    }
+
+    /// The friction coefficient.
+    pub fn mu(&self) -> f64 {
+        match self {
+            AnyContact::Spheres(c) => c.mu,
+            AnyContact::Wall(c) => c.mu,
+        }
+    }
+
+    /// The branch vector (see [`Kind::branch`]).
+    pub fn branch(&self) -> V3 {
+        match self {
+            AnyContact::Spheres(c) => c.branch(),
+            AnyContact::Wall(c) => c.branch(),
+        }
+    }
+}
+
+/// The contacts of a step: one Vec per kind, and the order the solver visits them in.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ContactSet {
+    /// Sphere–sphere contacts.
+    pub spheres: Of<SphereSphere>,
+    /// Sphere–wall contacts.
+    pub walls: Of<SphereWall>,
+    /// The sweep's order: every contact once, in key order, as runs of one kind.
+    pub runs: Vec<Run>,
+}
+
+impl ContactSet {
+    /// The set of these contacts of each kind (each sorted by key), visited in key order.
+    pub fn new(spheres: Of<SphereSphere>, walls: Of<SphereWall>) -> Self {
+        let mut s = ContactSet {
+            spheres,
+            walls,
+            runs: Vec::new(),
+        };
+        s.order();
+        s
+    }
+
+    /// Sphere–sphere contacts only, in their order (tests and benchmarks).
+    pub fn of_spheres(c: Vec<SphereSphere>) -> Self {
+        let n = c.len();
+        Self::new(
+            Of {
+                key: (0..n as u64).map(|k| (k, 0, 0)).collect(),
+                r: vec![[0.0; 3]; n],
+                c,
+            },
+            Of::default(),
+        )
+    }
+
+    /// Merges the kinds' key orders into runs.
+    fn order(&mut self) {
+        self.runs.clear();
+        let (ks, kw) = (&self.spheres.key, &self.walls.key);
+        let (mut i, mut j) = (0usize, 0usize);
+        while i < ks.len() || j < kw.len() {
+            let (kind, start) = if j >= kw.len() || (i < ks.len() && ks[i] < kw[j]) {
+                (KindId::Spheres, i)
+            } else {
+                (KindId::Walls, j)
+            };
+            let end = match kind {
+                KindId::Spheres => {
+                    while i < ks.len() && (j >= kw.len() || ks[i] < kw[j]) {
+                        i += 1;
+                    }
+                    i
+                }
+                KindId::Walls => {
+                    while j < kw.len() && (i >= ks.len() || kw[j] < ks[i]) {
+                        j += 1;
+                    }
+                    j
+                }
+            };
+            self.runs.push(Run {
+                kind,
+                start: start as u32,
+                end: end as u32,
+            });
+        }
+    }
+
+    /// Number of contacts.
+    pub fn len(&self) -> usize {
+        self.spheres.len() + self.walls.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Every contact in key order: its key, the contact and its impulse.
+    pub fn iter(&self) -> impl Iterator<Item = (Key, AnyContact<'_>, [f64; 3])> + '_ {
+        self.runs.iter().flat_map(move |run| {
+            run.range().map(move |k| match run.kind {
+                KindId::Spheres => (
+                    self.spheres.key[k],
+                    AnyContact::Spheres(&self.spheres.c[k]),
+                    self.spheres.r[k],
+                ),
+                KindId::Walls => (
+                    self.walls.key[k],
+                    AnyContact::Wall(&self.walls.c[k]),
+                    self.walls.r[k],
+                ),
+            })
+        })
+    }
+
+    /// The impulses that are not zero, by key, in key order (the next step's warm start).
+    pub fn impulses(&self) -> Vec<(Key, [f64; 3])> {
+        self.iter()
+            .filter(|(_, _, r)| *r != [0.0; 3])
+            .map(|(k, _, r)| (k, r))
+            .collect()
+    }
+
+    /// Sets each contact's impulse to the one its key has in `warm` (sorted by key), 0 when
+    /// it has none.
+    pub fn warm_start(&mut self, warm: &[(Key, [f64; 3])]) {
+        let find = |key: &Key| {
+            warm.binary_search_by_key(key, |e| e.0)
+                .ok()
+                .map_or([0.0; 3], |k| warm[k].1)
+        };
+        for (r, key) in self.spheres.r.iter_mut().zip(&self.spheres.key) {
+            *r = find(key);
+        }
+        for (r, key) in self.walls.r.iter_mut().zip(&self.walls.key) {
+            *r = find(key);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_runs_visit_every_contact_once_in_key_order() {
+        let n = V3::z();
+        let s = |k: Key| (k, SphereSphere::new(0, 1, n, 1.0, 1.0, 0.4, 0.0));
+        let w = |k: Key| (k, SphereWall::new(0, 4, n, 1.0, 0.4, 0.0));
+        let set = ContactSet::new(
+            Of::sorted(vec![s((1, 2, 0)), s((1, 3, 0)), s((4, 5, 0)), s((7, 8, 0))]),
+            Of::sorted(vec![w((1, u64::MAX - 4, 0)), w((9, u64::MAX, 0))]),
+        );
+        let keys: Vec<Key> = set.iter().map(|e| e.0).collect();
+        let mut sorted = keys.clone();
+        sorted.sort_unstable();
+        assert_eq!(keys, sorted);
+        assert_eq!(keys.len(), 6);
+        assert_eq!(set.runs.len(), 4);
+        assert_eq!(
+            set.runs[1],
+            Run {
+                kind: KindId::Walls,
+                start: 0,
+                end: 1
+            }
+        );
+        // empty kinds, and no contacts at all
+        assert_eq!(ContactSet::new(Of::default(), Of::default()).runs, vec![]);
+        let only = ContactSet::of_spheres(vec![s((0, 0, 0)).1; 3]);
+        assert_eq!(only.runs.len(), 1);
+        assert_eq!(only.len(), 3);
+    }
+}

@@ -1,0 +1,31 @@
+//! Contact detection, one file per shape pair (as parry's `query/contact`): each returns the
+//! contact points of two bodies close enough to touch, a point, the normal, the gap and a
+//! feature id, in the same terms for every pair and both methods.
+//!
+//! - [`sphere_sphere`]: two spheres, one contact point on the line of centres;
+//! - [`sphere_wall`]: a sphere and a box face (a rigid wall), one contact point along the
+//!   face's normal.
+//!
+//! The periodic image of a pair is the caller's (the neighbour lists carry its shift): a pair
+//! function takes the vector between the two centres as the caller computed it, so that each
+//! method keeps its own bits.
+
+pub mod sphere_sphere;
+pub mod sphere_wall;
+
+use crate::particles::V3;
+
+/// Where two bodies touch, or are closest, and how far apart they are there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactPoint {
+    /// The contact point, m: the middle of the overlap (or of the gap).
+    pub point: V3,
+    /// Unit normal from the first body to the second.
+    pub normal: V3,
+    /// Gap along the normal, m (negative: overlap).
+    pub gap: f64,
+    /// Which features of the two bodies touch (a pair of faces, edges or vertices of two
+    /// polyhedra): 0 for the shape pairs with one contact point. Part of a contact's key, so
+    /// that a pair may have several contacts, each with its own history.
+    pub feature: u32,
+}
