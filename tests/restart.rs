@@ -439,7 +439,8 @@ fn a_damaged_or_foreign_checkpoint_is_refused_with_the_file_and_what_is_wrong() 
     // another format version
     let ver = d.join("version.h5");
     patched(&good, &ver, "checkpoint/progress/format", 0, 99, true);
-    refused(&ver, &["checkpoint format 99", "reads format 1"]);
+    let reads = format!("reads format {}", granmpi::protocol::checkpoint::FORMAT);
+    refused(&ver, &["checkpoint format 99", &reads]);
     // a dataset missing
     let miss = d.join("missing.h5");
     std::fs::copy(&good, &miss).unwrap();
@@ -453,11 +454,12 @@ fn a_damaged_or_foreign_checkpoint_is_refused_with_the_file_and_what_is_wrong() 
     std::fs::copy(&good, &short).unwrap();
     {
         let f = hdf5::File::open_rw(&short).unwrap();
-        f.unlink("checkpoint/md_particles/film").unwrap();
+        // (a column of one word per particle; a dry checkpoint has no film column)
+        f.unlink("checkpoint/md_particles/radius").unwrap();
         let g = f.group("checkpoint/md_particles").unwrap();
-        g.new_dataset::<u64>().shape(3).create("film").unwrap();
+        g.new_dataset::<u64>().shape(3).create("radius").unwrap();
     }
-    refused(&short, &["film", "rows"]);
+    refused(&short, &["radius", "rows"]);
     // truncated at several lengths
     let bytes = std::fs::read(&good).unwrap();
     for frac in [0.1, 0.5, 0.9, 0.999] {

@@ -249,27 +249,7 @@ pub fn packing(r: &Restart, scene: &Scene) -> Result<(Particles, SimBox), String
             // the CD system takes its particles from the table itself (per rank); this
             // copy serves the checks and the wall mass
             let t = r.table(crate::cd::checkpoint::PARTICLES)?;
-            let mut p = Particles::default();
-            let (id, rad, den) = (
-                t.u64s("id", 1).map_err(|e| r.bad(e))?,
-                t.u64s("radius", 1).map_err(|e| r.bad(e))?,
-                t.u64s("density", 1).map_err(|e| r.bad(e))?,
-            );
-            let x = t.u64s("x", 3).map_err(|e| r.bad(e))?;
-            for k in 0..t.rows {
-                let f = f64::from_bits;
-                let (rk, dk) = (f(rad[k]), f(den[k]));
-                if !(rk.is_finite() && rk > 0.0 && dk.is_finite() && dk > 0.0) {
-                    return Err(r.bad(format!("particle {} has a bad radius or density", id[k])));
-                }
-                p.push(
-                    id[k],
-                    rk,
-                    dk,
-                    V3::new(f(x[3 * k]), f(x[3 * k + 1]), f(x[3 * k + 2])),
-                );
-            }
-            p
+            crate::io::h5::read_particle_table(t, false, |_| Ok(true)).map_err(|e| r.bad(e))?
         }
     };
     if p.is_empty() {

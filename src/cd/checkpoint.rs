@@ -11,8 +11,10 @@
 use super::step::{Cd, StepReport};
 use crate::domain::decomp::Decomp;
 use crate::domain::{Comm, SimBox};
-use crate::io::h5::{bits3, fbits, from_bits3 as v3, particle_table, scalar, scalar_table, Column, Table};
-use crate::particles::Particles;
+use crate::io::h5::{
+    bits3, fbits, from_bits3 as v3, particle_table, read_particle_table, scalar, scalar_table,
+    Column, Table,
+};
 
 /// Particles (with the rank that owned each).
 pub const PARTICLES: &str = "checkpoint/cd_particles";
@@ -35,7 +37,7 @@ impl Cd {
         let root = comm.rank() == 0;
         let n = self.n_own();
         let p = &self.p;
-        let mut t = particle_table(PARTICLES, p, n);
+        let mut t = particle_table(PARTICLES, p, n, false);
         t.col("rank", 1, Column::U64(vec![comm.rank() as u64; n]));
         let mut tables = vec![t];
         let (mut keys, mut r) = (Vec::new(), Vec::new());
@@ -164,35 +166,7 @@ impl Cd {
             Ok(!same || t.u64s("rank", 1)?[k] == me)
         };
         // the particles (this rank's, in its order, or every one)
-        let id = particles.u64s("id", 1)?;
-        let (rad, den) = (particles.u64s("radius", 1)?, particles.u64s("density", 1)?);
-        let (x, v, w) = (
-            particles.u64s("x", 3)?,
-            particles.u64s("v", 3)?,
-            particles.u64s("w", 3)?,
-        );
-        let mut p = Particles::default();
-        for k in 0..particles.rows {
-            let (r, rho) = (f64::from_bits(rad[k]), f64::from_bits(den[k]));
-            let (xk, vk, wk) = (v3(&x[3 * k..]), v3(&v[3 * k..]), v3(&w[3 * k..]));
-            if !(r.is_finite() && r > 0.0 && rho.is_finite() && rho > 0.0)
-                || [xk, vk, wk]
-                    .iter()
-                    .any(|q| !q.iter().all(|c| c.is_finite()))
-            {
-                return Err(format!(
-                    "particle {} (row {k} of /{PARTICLES}) has a non-finite or non-positive value",
-                    id[k]
-                ));
-            }
-            if !mine(particles, k)? {
-                continue;
-            }
-            let i = p.len();
-            p.push(id[k], r, rho, xk);
-            p.v[i] = vk;
-            p.w[i] = wk;
-        }
+        let p = read_particle_table(particles, false, |k| mine(particles, k))?;
         let ids = contacts.u64s("ids", 2)?;
         let imp = contacts.u64s("impulse", 3)?;
         let mut carried: Vec<((u64, u64), [f64; 3])> = Vec::new();

@@ -12,8 +12,15 @@
 //!    all-to-all; a rank may send ghosts to itself (its own periodic images).
 //!
 //! Between rebuilds the ghost lists are fixed; [`Halo::refresh`] sends every step the
-//! positions, velocities and angular velocities of the ghosts' owners (9 numbers each) to
-//! the ranks that hold them, point to point.
+//! positions, velocities and angular velocities of the ghosts' owners (9 numbers each; 13
+//! with the orientation) to the ranks that hold them, point to point.
+//!
+//! What each of these carries is the particle fields' declaration
+//! ([`particle_fields!`](crate::particles::fields)): a migrating particle every column it has
+//! ([`Particles::put_record`]), a ghost the columns marked `ghost`
+//! ([`Particles::put_ghost`]) plus its image offset, the refresh the columns marked
+//! `refresh` ([`Particles::pack_refresh`]). An optional column that the scene does not
+//! enable is no word of any of them.
 //!
 //! Ghost positions are the owner's raw (unwrapped) positions, bit for bit, with the image
 //! offset kept apart as integers: a pair vector is `(x_b − x_a) + m L` with an integer `m`,
@@ -22,52 +29,6 @@
 use crate::domain::decomp::Decomp;
 use crate::domain::{Comm, History, SimBox};
 use crate::particles::{Particles, V3};
-
-/// Words of a migrating particle: id, radius, density, mass, 1/m, 1/I, x, v, w, f, t, film.
-const REC: usize = 22;
-/// Words of a ghost: id, radius, density, mass, 1/m, 1/I, x, v, w, image offset.
-const GHOST: usize = 18;
-
-fn put_v(out: &mut Vec<u64>, v: &V3) {
-    out.extend(v.iter().map(|c| c.to_bits()));
-}
-fn get_v(w: &[u64]) -> V3 {
-    V3::new(
-        f64::from_bits(w[0]),
-        f64::from_bits(w[1]),
-        f64::from_bits(w[2]),
-    )
-}
-
-fn put_static(out: &mut Vec<u64>, p: &Particles, i: usize) {
-    out.push(p.id[i]);
-    for v in [
-        p.radius[i],
-        p.density[i],
-        p.mass[i],
-        p.inv_mass[i],
-        p.inv_inertia[i],
-    ] {
-        out.push(v.to_bits());
-    }
-    put_v(out, &p.x[i]);
-    put_v(out, &p.v[i]);
-    put_v(out, &p.w[i]);
-}
-
-fn push_static(p: &mut Particles, w: &[u64]) {
-    let f = |k: usize| f64::from_bits(w[k]);
-    p.id.push(w[0]);
-    p.radius.push(f(1));
-    p.density.push(f(2));
-    p.mass.push(f(3));
-    p.inv_mass.push(f(4));
-    p.inv_inertia.push(f(5));
-    p.x.push(get_v(&w[6..9]));
-    p.v.push(get_v(&w[9..12]));
-    p.w.push(get_v(&w[12..15]));
-    p.film.push(0);
-}
 
 /// A contact history carried by id: `((id, id or wall index), value)`.
 pub type Carried<H> = Vec<((u64, u64), H)>;
@@ -93,10 +54,7 @@ pub fn migrate<H: History, W: History>(
     for i in 0..p.len() {
         let d = dest[i];
         if d != me {
-            put_static(&mut bodies[d], p, i);
-            put_v(&mut bodies[d], &p.f[i]);
-            put_v(&mut bodies[d], &p.t[i]);
-            bodies[d].push(p.film[i]);
+            p.put_record(i, &mut bodies[d]);
             n_out[d] += 1;
             leaving.insert(p.id[i], d);
         }
@@ -124,7 +82,7 @@ pub fn migrate<H: History, W: History>(
     }
     let send: Vec<Vec<u64>> = (0..size)
         .map(|r| {
-            let mut m = vec![n_out[r], np[r], nw[r]];
+            let mut m = vec![n_out[r], np[r], nw[r], p.optional_mask()];
             m.extend_from_slice(&bodies[r]);
             m.extend_from_slice(&hp[r]);
             m.extend_from_slice(&hw[r]);
@@ -140,14 +98,14 @@ pub fn migrate<H: History, W: History>(
             continue;
         }
         let (n, npair, nwall) = (m[0] as usize, m[1] as usize, m[2] as usize);
-        let mut o = 3;
+        assert_eq!(
+            m[3],
+            p.optional_mask(),
+            "rank {r} migrates particles with other optional columns than rank {me}'s"
+        );
+        let mut o = 4;
         for _ in 0..n {
-            let w = &m[o..o + REC];
-            push_static(p, w);
-            p.f.push(get_v(&w[15..18]));
-            p.t.push(get_v(&w[18..21]));
-            *p.film.last_mut().expect("a particle was pushed") = w[21];
-            o += REC;
+            o += p.push_record(&m[o..]);
         }
         for _ in 0..npair {
             pairs.push(((m[o], m[o + 1]), H::decode(&m[o + 2..o + 2 + H::WORDS])));
@@ -246,9 +204,9 @@ impl Halo {
             .map(|r| {
                 let mut m = Vec::new();
                 if r != me {
-                    m.reserve(lists[r].len() * GHOST);
+                    m.reserve(lists[r].len() * (p.ghost_words() + 3));
                     for &(i, o) in &lists[r] {
-                        put_static(&mut m, p, i as usize);
+                        p.put_ghost(i as usize, &mut m);
                         m.extend(o.map(|c| c as i64 as u64));
                     }
                 }
@@ -256,6 +214,7 @@ impl Halo {
             })
             .collect();
         let recv = comm.all_to_all(&send);
+        let gw = p.ghost_words();
         self.offset.clear();
         self.offset.resize(n_own, [0; 3]);
         self.sends.clear();
@@ -266,57 +225,48 @@ impl Halo {
             if r == me {
                 for &(i, o) in &lists[me] {
                     self.self_copies.push((i, p.len() as u32));
-                    let mut w = Vec::with_capacity(GHOST);
-                    put_static(&mut w, p, i as usize);
-                    push_static(p, &w);
+                    let mut w = Vec::with_capacity(gw);
+                    p.put_ghost(i as usize, &mut w);
+                    p.push_ghost(&w);
                     self.offset.push(o);
                 }
             } else {
-                for w in m.chunks_exact(GHOST) {
-                    push_static(p, w);
+                for w in m.chunks_exact(gw + 3) {
+                    p.push_ghost(w);
                     self.offset
-                        .push([w[15], w[16], w[17]].map(|c| c as i64 as i32));
+                        .push([w[gw], w[gw + 1], w[gw + 2]].map(|c| c as i64 as i32));
                 }
                 if p.len() > first {
                     self.recvs.push((r, first, p.len() - first));
                 }
             }
         }
-        // ghosts have no force of their own
-        p.f.resize(p.len(), V3::zeros());
-        p.t.resize(p.len(), V3::zeros());
         for (r, list) in lists.into_iter().enumerate() {
             if r != me && !list.is_empty() {
                 self.sends
                     .push((r, list.into_iter().map(|(i, _)| i).collect()));
             }
         }
+        let rw = p.refresh_words();
         self.sbuf = self
             .sends
             .iter()
-            .map(|(_, l)| vec![0.0; 9 * l.len()])
+            .map(|(_, l)| vec![0.0; rw * l.len()])
             .collect();
         self.rbuf = self
             .recvs
             .iter()
-            .map(|&(_, _, c)| vec![0.0; 9 * c])
+            .map(|&(_, _, c)| vec![0.0; rw * c])
             .collect();
         self.n_own = n_own;
         self.ghosts = p.len() - n_own;
     }
 
-    /// Sends the owners' positions, velocities and angular velocities to their ghosts.
-    /// Collective over the neighbouring ranks.
+    /// Sends the owners' positions, velocities and angular velocities (the columns refreshed
+    /// every step) to their ghosts. Collective over the neighbouring ranks.
     pub fn refresh(&mut self, p: &mut Particles, comm: &dyn Comm) {
         for (k, (_, list)) in self.sends.iter().enumerate() {
-            let b = &mut self.sbuf[k];
-            for (q, &i) in list.iter().enumerate() {
-                let i = i as usize;
-                let o = &mut b[9 * q..9 * q + 9];
-                o[0..3].copy_from_slice(p.x[i].as_slice());
-                o[3..6].copy_from_slice(p.v[i].as_slice());
-                o[6..9].copy_from_slice(p.w[i].as_slice());
-            }
+            p.pack_refresh(list, &mut self.sbuf[k]);
         }
         if !self.sends.is_empty() || !self.recvs.is_empty() {
             let sends: Vec<(usize, &[f64])> = self
@@ -333,21 +283,11 @@ impl Halo {
                 .collect();
             comm.exchange_f64(&sends, &mut recvs);
         }
-        for (k, &(_, first, count)) in self.recvs.iter().enumerate() {
-            let b = &self.rbuf[k];
-            for q in 0..count {
-                let g = first + q;
-                let o = &b[9 * q..9 * q + 9];
-                p.x[g] = V3::new(o[0], o[1], o[2]);
-                p.v[g] = V3::new(o[3], o[4], o[5]);
-                p.w[g] = V3::new(o[6], o[7], o[8]);
-            }
+        for (k, &(_, first, _)) in self.recvs.iter().enumerate() {
+            p.unpack_refresh(first, &self.rbuf[k]);
         }
         for &(i, g) in &self.self_copies {
-            let (i, g) = (i as usize, g as usize);
-            p.x[g] = p.x[i];
-            p.v[g] = p.v[i];
-            p.w[g] = p.w[i];
+            p.copy_refresh(i as usize, g as usize);
         }
     }
 
@@ -441,5 +381,155 @@ impl Halo {
         r.sort_unstable();
         r.dedup();
         r.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::Serial;
+    use crate::exact::ExactSum;
+    use crate::particles::{Optional, Quat};
+
+    /// Rank 0 of two whose messages to rank 1 come back as rank 1's: what this rank sends
+    /// to rank 1 arrives here, packed and unpacked as between two ranks.
+    struct Loopback;
+
+    impl Comm for Loopback {
+        fn rank(&self) -> usize {
+            0
+        }
+        fn size(&self) -> usize {
+            2
+        }
+        fn sum_exact(&self, _: &mut [ExactSum]) {}
+        fn max_f64(&self, x: f64) -> f64 {
+            x
+        }
+        fn sum_u64(&self, _: &mut [u64]) {}
+        fn barrier(&self) {}
+        fn max_f64s(&self, _: &mut [f64]) {}
+        fn all_to_all(&self, send: &[Vec<u64>]) -> Vec<Vec<u64>> {
+            send.to_vec()
+        }
+        fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]) {
+            for (r, buf) in recvs.iter_mut() {
+                let (_, data) = sends.iter().find(|s| s.0 == *r).expect("a send to it");
+                buf.copy_from_slice(data);
+            }
+        }
+    }
+
+    /// Two spheres in a unit box, with every optional column.
+    fn two(periodic: [bool; 3]) -> (Particles, SimBox) {
+        let mut p = Particles::default();
+        for &c in Optional::ALL {
+            p.enable(c);
+        }
+        for (k, x) in [0.02, 0.7].into_iter().enumerate() {
+            p.push(5 + k as u64, 0.01, 2500.0, V3::new(x, 0.5, 0.5));
+            p.v[k] = V3::new(0.1, -0.2, 0.3 * k as f64);
+            p.w[k] = V3::new(1.0, 2.0, -3.0);
+            p.f[k] = V3::new(1e-3, 0.0, 0.0);
+            p.t[k] = V3::new(0.0, 1e-6, 0.0);
+            p.film[k] = 40 + k as u64;
+            p.orientation[k] = Quat::from_euler_angles(0.2, k as f64, -1.0);
+            p.shape[k] = 3 + k as u32;
+        }
+        let sbox = SimBox {
+            lo: V3::zeros(),
+            hi: V3::new(1.0, 1.0, 1.0),
+            periodic,
+        };
+        (p, sbox)
+    }
+
+    /// Ghost `g` is a copy of owned particle `i` in the columns a ghost carries, at rest in
+    /// the others.
+    fn assert_ghost_of(p: &Particles, g: usize, i: usize) {
+        assert_eq!(
+            (
+                p.id[g],
+                p.radius[g],
+                p.density[g],
+                p.mass[g],
+                p.inv_mass[g],
+                p.inv_inertia[g]
+            ),
+            (
+                p.id[i],
+                p.radius[i],
+                p.density[i],
+                p.mass[i],
+                p.inv_mass[i],
+                p.inv_inertia[i]
+            )
+        );
+        assert_eq!((p.x[g], p.v[g], p.w[g]), (p.x[i], p.v[i], p.w[i]));
+        assert_eq!(
+            (p.orientation[g], p.shape[g]),
+            (p.orientation[i], p.shape[i])
+        );
+        assert_eq!((p.f[g], p.t[g], p.film[g]), (V3::zeros(), V3::zeros(), 0));
+    }
+
+    /// Moves, spins and turns owned particle `i`.
+    fn kick(p: &mut Particles, i: usize) {
+        p.x[i] += V3::new(1e-4, 0.0, -1e-4);
+        p.v[i] = V3::new(-1.0, 0.5, 0.25);
+        p.w[i] = V3::new(7.0, 0.0, 1.0);
+        p.orientation[i] = Quat::from_euler_angles(1.0, 0.5, 0.25) * p.orientation[i];
+    }
+
+    #[test]
+    fn orientation_and_shape_ride_with_the_periodic_images_of_one_rank() {
+        let (mut p, sbox) = two([true, false, false]);
+        // a domain cut along the periodic axis: its own images are ghosts (on Serial)
+        let mut d = Decomp::single(sbox.periodic);
+        d.domains[0].lo[0] = 1e-9;
+        let mut halo = Halo::default();
+        halo.build(&mut p, &d, &sbox, 0.05, &Serial);
+        assert_eq!((halo.n_own, halo.ghosts), (2, 1));
+        assert_eq!(halo.offset[2], [1, 0, 0]);
+        assert_ghost_of(&p, 2, 0);
+        kick(&mut p, 0);
+        halo.refresh(&mut p, &Serial);
+        assert_ghost_of(&p, 2, 0);
+    }
+
+    #[test]
+    fn a_particle_migrates_and_is_a_ghost_with_every_column_bit_for_bit() {
+        let (mut p, sbox) = two([false; 3]);
+        let before = p.clone();
+        // particle 5 leaves for rank 1 and comes back, with its contact histories
+        let h = V3::new(1e-7, -2e-7, 3e-7);
+        let mut pairs: Carried<V3> = vec![((5, 6), h)];
+        let mut walls: Carried<V3> = vec![((5, 2), -h)];
+        let moved = migrate(&mut p, &[1, 0], &mut pairs, &mut walls, &Loopback);
+        assert_eq!(moved, 1);
+        let mut want = before.clone();
+        want.permute(&[1, 0]);
+        assert_eq!(p, want);
+        assert_eq!(pairs, vec![((5, 6), h), ((5, 6), h)]);
+        assert_eq!(walls, vec![((5, 2), -h), ((5, 2), -h)]);
+        // every particle is within the halo of the other domain: a ghost on "rank 1"
+        let s: Vec<[f64; 3]> = p.x.iter().map(|x| reduced(&sbox, x)).collect();
+        let d = Decomp::bisect(&s, &[1, 1], 2, sbox.periodic, &sbox.len(), &Serial);
+        let mut halo = Halo::default();
+        halo.build(&mut p, &d, &sbox, 0.9, &Loopback);
+        assert_eq!((halo.n_own, halo.ghosts), (2, 2));
+        assert_eq!(halo.neighbours(), 1);
+        for g in 2..4 {
+            let i = (0..2).find(|&i| p.id[i] == p.id[g]).unwrap();
+            assert_ghost_of(&p, g, i);
+        }
+        kick(&mut p, 0);
+        kick(&mut p, 1);
+        kick(&mut p, 1);
+        halo.refresh(&mut p, &Loopback);
+        for g in 2..4 {
+            let i = (0..2).find(|&i| p.id[i] == p.id[g]).unwrap();
+            assert_ghost_of(&p, g, i);
+        }
     }
 }

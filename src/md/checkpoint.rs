@@ -20,7 +20,10 @@
 
 use super::{Carry, Md, PairHistory};
 use crate::domain::{Comm, SimBox};
-use crate::io::h5::{bits3, fbits, from_bits3, particle_table, scalar, scalar_table, Column, Table};
+use crate::io::h5::{
+    bits3, fbits, from_bits3, particle_table, read_particle_table, scalar, scalar_table, Column,
+    Table,
+};
 use crate::laws::{CohesionLaw, History, LiquidLaw, NormalLaw, PairHist, TangentialLaw};
 use crate::neighbor::PairOut;
 use crate::particles::{Particles, V3};
@@ -68,13 +71,10 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     pub fn checkpoint_tables(&self, root: bool) -> Vec<Table> {
         let n = self.n_own();
         let p = &self.p;
-        let mut t = particle_table(PARTICLES, p, n);
-        let flat =
-            |f: &dyn Fn(usize) -> [u64; 3]| -> Column { Column::U64((0..n).flat_map(f).collect()) };
-        t.col("f", 3, flat(&|i| bits3(&p.f[i])))
-            .col("t", 3, flat(&|i| bits3(&p.t[i])))
-            .col("x_build", 3, flat(&|i| bits3(&self.x_build[i])))
-            .col("film", 1, Column::U64(p.film[..n].to_vec()));
+        // the particles' saved columns, with their last forces, and the last-build positions
+        let mut t = particle_table(PARTICLES, p, n, true);
+        let xb = self.x_build[..n].iter().flat_map(bits3).collect();
+        t.col("x_build", 3, Column::U64(xb));
         let mut tables = vec![t];
         // pairs: each once, on the rank that owns its first particle
         let hw = PairHistory::<T, C>::WORDS;
@@ -304,44 +304,22 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     }
 }
 
-/// The particles of a checkpoint's table, with their last forces, liquid and last-build
-/// positions (id, position), every value checked finite.
+/// The particles of a checkpoint's table, with their last forces, liquid (when the table
+/// has it) and last-build positions (id, position), every value checked (finite, radius and
+/// density > 0, each id once).
 pub fn read_particles(particles: &Table) -> Result<(Particles, Vec<(u64, V3)>), String> {
-    let n = particles.rows;
-    let id = particles.u64s("id", 1)?;
-    let radius = particles.u64s("radius", 1)?;
-    let density = particles.u64s("density", 1)?;
-    let [x, v, w, f, t, xb] = ["x", "v", "w", "f", "t", "x_build"].map(|k| particles.u64s(k, 3));
-    let (x, v, w, f, t, xb) = (x?, v?, w?, f?, t?, xb?);
-    let film = particles.u64s("film", 1)?;
-    let mut p = Particles::default();
-    let mut x_build = Vec::with_capacity(n);
-    for i in 0..n {
-        let (r, rho) = (f64::from_bits(radius[i]), f64::from_bits(density[i]));
-        let q = [&x, &v, &w, &f, &t, &xb].map(|a| from_bits3(&a[3 * i..]));
-        if !(r.is_finite() && r > 0.0 && rho.is_finite() && rho > 0.0)
-            || q.iter().any(|q| !q.iter().all(|c| c.is_finite()))
-        {
+    let p = read_particle_table(particles, true, |_| Ok(true))?;
+    let xb = particles.u64s("x_build", 3)?;
+    let mut x_build = Vec::with_capacity(p.len());
+    for i in 0..p.len() {
+        let q = from_bits3(&xb[3 * i..]);
+        if !q.iter().all(|c| c.is_finite()) {
             return Err(format!(
                 "particle {} (row {i} of /{}) has a non-finite or non-positive value",
-                id[i], particles.name
+                p.id[i], particles.name
             ));
         }
-        p.push(id[i], r, rho, q[0]);
-        p.v[i] = q[1];
-        p.w[i] = q[2];
-        p.f[i] = q[3];
-        p.t[i] = q[4];
-        p.film[i] = film[i];
-        x_build.push((id[i], q[5]));
-    }
-    let mut sorted = id.to_vec();
-    sorted.sort_unstable();
-    if let Some(d) = sorted.windows(2).find(|w| w[0] == w[1]) {
-        return Err(format!(
-            "particle {} appears twice in /{}",
-            d[0], particles.name
-        ));
+        x_build.push((p.id[i], q));
     }
     Ok((p, x_build))
 }

@@ -266,7 +266,8 @@ impl<N: NormalLaw, T: TangentialLaw> Md<N, T, Off> {
 }
 
 impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
-    /// A system with a cohesion law (call [`Md::setup`] before stepping).
+    /// A system with a cohesion law (call [`Md::setup`] before stepping). A law whose bonds
+    /// hold liquid enables the particles' optional `film` column.
     #[allow(clippy::too_many_arguments)]
     pub fn with_cohesion(
         p: Particles,
@@ -279,6 +280,11 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
         dt: f64,
         skin: f64,
     ) -> Self {
+        let mut p = p;
+        if <C::Liquid as LiquidLaw<C::History>>::ACTIVE {
+            // the liquid the particles hold (liquid.rs)
+            p.enable(crate::particles::Optional::Film);
+        }
         Self {
             p,
             sbox,

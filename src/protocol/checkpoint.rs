@@ -26,7 +26,7 @@ use crate::io::h5::{scalar, scalar_table};
 use crate::stats::Stats;
 
 /// Format version of the `/checkpoint` group.
-pub const FORMAT: u64 = 2;
+pub const FORMAT: u64 = 3;
 /// The progress table.
 pub const PROGRESS: &str = "checkpoint/progress";
 /// The triaxial rows so far.

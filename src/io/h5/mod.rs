@@ -29,7 +29,6 @@
 //! 1, no checksums) before the library parses it, see [`check_format`], and checks what no
 //! checksum covers (types, shapes, rows, values), see [`read_state`].
 
-
 mod checksum;
 mod reader;
 mod schema;
@@ -45,7 +44,10 @@ pub use schema::{
     check_finite, check_non_negative, check_positive, check_rows, check_schema_version,
     check_state, DATASETS, ROOT_ATTRS, SCHEMA_VERSION,
 };
-pub use table::{bits3, fbits, from_bits3, particle_table, scalar, scalar_table, Column, Table};
+pub use table::{
+    bits3, fbits, from_bits3, particle_table, read_particle_table, scalar, scalar_table, Column,
+    Table,
+};
 pub use writer::{partial_name, write_state, write_state_with};
 
 use std::path::{Path, PathBuf};
@@ -154,32 +156,59 @@ pub struct ParticleRows {
     pub liquid: Vec<f64>,
 }
 
-impl ParticleRows {
-    /// The rows of the owned particles `0..n_own` of `p`: positions wrapped into `sbox`, the
-    /// given stresses (their pressures derived) and liquid (empty when dry).
-    pub fn owned(
-        p: &crate::particles::Particles,
-        n_own: usize,
-        sbox: &crate::domain::SimBox,
-        stress: Vec<[f64; 9]>,
-        liquid: Vec<f64>,
-    ) -> Self {
-        ParticleRows {
-            id: p.id[..n_own].to_vec(),
-            radius: p.radius[..n_own].to_vec(),
-            density: p.density[..n_own].to_vec(),
-            position: p.x[..n_own].iter().map(|x| sbox.wrap(x).into()).collect(),
-            velocity: p.v[..n_own].iter().map(|v| (*v).into()).collect(),
-            angular_velocity: p.w[..n_own].iter().map(|w| (*w).into()).collect(),
-            pressure: stress
-                .iter()
-                .map(crate::particles::stress::pressure)
-                .collect(),
-            stress,
-            liquid,
-        }
-    }
+/// Fills row dataset `$row` of `$rows` from column `$name` of the first `$n` particles of
+/// `$p` (`wrapped`: positions wrapped into `$sbox` on periodic axes).
+macro_rules! state_row {
+    ($rows:ident, $p:ident, $n:ident, $sbox:ident, $name:ident, ()) => {};
+    ($rows:ident, $p:ident, $n:ident, $sbox:ident, $name:ident, ($row:ident, plain)) => {
+        $rows.$row = $p.$name[..$n].iter().map(|v| (*v).into()).collect();
+    };
+    ($rows:ident, $p:ident, $n:ident, $sbox:ident, $name:ident, ($row:ident, wrapped)) => {
+        $rows.$row = $p.$name[..$n]
+            .iter()
+            .map(|x| $sbox.wrap(x).into())
+            .collect();
+    };
 }
+
+/// The state rows' generator (see [`crate::particles::fields`]): the columns with a `row`.
+macro_rules! owned_rows {
+    ($(
+        $(#[$doc:meta])*
+        $name:ident : $ty:ty $([optional $var:ident])? {
+            ghost: $ghost:literal, refresh: $refresh:literal, saved: $saved:ident,
+            check: $check:ident, row: $row:tt $(,)?
+        }
+    ),* $(,)?) => {
+        impl ParticleRows {
+            /// The rows of the owned particles `0..n_own` of `p`: the columns that have a row
+            /// dataset (id, radius, density, position wrapped into `sbox`, velocity, angular
+            /// velocity), the given stresses (their pressures derived) and liquid (empty
+            /// when dry).
+            pub fn owned(
+                p: &crate::particles::Particles,
+                n_own: usize,
+                sbox: &crate::domain::SimBox,
+                stress: Vec<[f64; 9]>,
+                liquid: Vec<f64>,
+            ) -> Self {
+                let mut rows = ParticleRows {
+                    pressure: stress
+                        .iter()
+                        .map(crate::particles::stress::pressure)
+                        .collect(),
+                    stress,
+                    liquid,
+                    ..Default::default()
+                };
+                $(state_row!(rows, p, n_own, sbox, $name, $row);)*
+                rows
+            }
+        }
+    };
+}
+
+crate::particles::fields::particle_fields!(owned_rows);
 
 /// Contact rows (this rank's; each contact on exactly one rank).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -272,7 +301,6 @@ fn err(file: &Path, e: impl std::fmt::Display) -> IoError {
         message: e.to_string(),
     }
 }
-
 
 /// The rows of an N×3 table as one slice.
 pub(crate) fn flat3(v: &[[f64; 3]]) -> &[f64] {
