@@ -3,9 +3,10 @@
 //! Everything the next step reads is saved bit for bit, by particle and contact ids, so
 //! that a resumed run takes the same steps with the same bits as the run that was not
 //! stopped, on any number of ranks:
-//! - per particle: position (not wrapped), velocity, angular velocity, force and torque of
-//!   the last step (the first half kick reads them), held liquid, and its position at the last
-//!   neighbour build (the next rebuild, and with it the liquid pass, comes at the same step);
+//! - per particle: its saved columns (`io::h5::particle_table`: position, not wrapped,
+//!   velocity, angular velocity, force and torque of the last step, which the first half kick
+//!   reads, the held liquid of a wet scene), and its position at the last neighbour build
+//!   (the next rebuild, and with it the liquid pass, comes at the same step);
 //! - per pair with a history or in touch: the history words (tangential spring, bridge), the
 //!   touch flag and the last force;
 //! - per wall contact: history and last force;
