@@ -5,11 +5,16 @@
 //! by the input layer when the scene loads, with a message that says so.
 //!
 //! Compiled: linear spring–dashpot normal × {Coulomb spring, frictionless} × {capillary
-//! bridges, dry}.
+//! bridges, dry}; Hertz normal × {Mindlin spring, frictionless} × dry. Hertz with capillary
+//! bridges is not compiled (the bridge's viscous part is the normal law's dashpot across the
+//! gap, which the Hertz dashpot, vanishing with the overlap, does not define): the input layer
+//! refuses it.
 
 use super::capillary::Capillary;
 use super::coulomb_spring::CoulombSpring;
+use super::hertz_mindlin::Hertz;
 use super::linear_dashpot::LinearDashpot;
+use super::mindlin::Mindlin;
 use super::{CohesionLaw, NormalLaw, Off, TangentialLaw};
 
 /// The contact model: a normal law with the tangential law that goes with it (None:
@@ -22,6 +27,14 @@ pub enum Model {
         normal: LinearDashpot,
         /// Tangential law (None: frictionless).
         tangential: Option<CoulombSpring>,
+    },
+    /// Hertz normal force with viscoelastic damping, Mindlin tangential spring with a Coulomb
+    /// cap (dry only).
+    HertzMindlin {
+        /// Normal law.
+        normal: Hertz,
+        /// Tangential law (None: frictionless).
+        tangential: Option<Mindlin>,
     },
 }
 
@@ -51,6 +64,24 @@ pub trait WithLaws {
 pub fn dispatch<W: WithLaws>(laws: &Laws, w: W) -> W::Out {
     match laws.model {
         Model::Linear { normal, tangential } => with_cohesion(normal, tangential, laws.cohesion, w),
+        Model::HertzMindlin { normal, tangential } => {
+            assert!(
+                laws.cohesion.is_none(),
+                "Hertz with capillary cohesion is not compiled (the input layer refuses it)"
+            );
+            dry(normal, tangential, w)
+        }
+    }
+}
+
+fn dry<N: NormalLaw, T: TangentialLaw, W: WithLaws>(
+    normal: N,
+    tangential: Option<T>,
+    w: W,
+) -> W::Out {
+    match tangential {
+        Some(t) => w.call(normal, t, Off),
+        None => w.call(normal, Off, Off),
     }
 }
 

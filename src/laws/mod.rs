@@ -1,7 +1,10 @@
 //! Contact laws, one slot per effect and one file per law (design.md):
-//! - normal: [`linear_dashpot::LinearDashpot`] (physics.md §1);
-//! - tangential: [`coulomb_spring::CoulombSpring`] (spring with history, Coulomb cap) or
-//!   [`Off`] (frictionless: no history, no code in the kernel);
+//! - normal: [`linear_dashpot::LinearDashpot`] (physics.md §1) or [`hertz_mindlin::Hertz`]
+//!   (Hertz with viscoelastic damping, the normal half of the Hertz–Mindlin model, whose
+//!   material [`hertz_mindlin::HertzMindlin`] lives in the same file);
+//! - tangential: [`coulomb_spring::CoulombSpring`] (spring with history, Coulomb cap), with
+//!   the Hertz law [`mindlin::Mindlin`] (the same with a stiffness that follows the contact),
+//!   or [`Off`] (frictionless: no history, no code in the kernel);
 //! - cohesion: [`capillary::Capillary`] (liquid bridges, physics.md §3) or [`Off`] (dry: no
 //!   bridge data on the contacts, no capillary code in the kernel, no wider halo).
 //!
@@ -12,7 +15,9 @@
 pub mod capillary;
 pub mod combos;
 pub mod coulomb_spring;
+pub mod hertz_mindlin;
 pub mod linear_dashpot;
+pub mod mindlin;
 
 use crate::particles::V3;
 
