@@ -12,7 +12,7 @@
 use std::time::Instant;
 
 use granmpi::app;
-use granmpi::config::{Damping, Material};
+use granmpi::config::{Damping, Material, Normal};
 use granmpi::domain::{Serial, SimBox};
 use granmpi::laws::linear_dashpot::LinearDashpot;
 use granmpi::laws::{NormalLaw, Off, Touch};
@@ -38,6 +38,7 @@ fn collision(e: f64, frac: f64) -> (f64, f64, f64) {
         gamma_t: None,
         mu: 0.0,
         normal_clamp: false,
+        normal: Normal::Linear,
     };
     let sbox = SimBox {
         lo: V3::zeros(),

@@ -2,7 +2,7 @@
 //! (nalgebra vectors) against the same arithmetic written on scalar components.
 //! Run with `cargo bench --bench law`.
 
-use granmpi::config::{Damping, Material};
+use granmpi::config::{Damping, Material, Normal};
 use granmpi::laws::coulomb_spring::CoulombSpring;
 use granmpi::laws::{DampingCoef, Pair, Touch};
 use granmpi::md::kernel;
@@ -17,6 +17,7 @@ fn main() {
         gamma_t: Some(5e3),
         mu: 0.4,
         normal_clamp: false,
+        normal: Normal::Linear,
     };
     let nl = m.linear_dashpot();
     let tl = CoulombSpring {

@@ -1002,18 +1002,42 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         &md.sbox,
         info.solid_volume,
     );
-    println!(
-        "laws             linear spring-dashpot normal{}",
-        if T::ACTIVE {
-            " + tangential spring with Coulomb cap"
-        } else {
-            " (frictionless)"
+    match scene.material.normal {
+        config::Normal::Linear => {
+            println!(
+                "laws             linear spring-dashpot normal{}",
+                if T::ACTIVE {
+                    " + tangential spring with Coulomb cap"
+                } else {
+                    " (frictionless)"
+                }
+            );
+            println!(
+                "kn, kt           {:.6e} N/m, {:.6e} N/m",
+                scene.material.kn, scene.material.kt
+            );
         }
-    );
-    println!(
-        "kn, kt           {:.6e} N/m, {:.6e} N/m",
-        scene.material.kn, scene.material.kt
-    );
+        config::Normal::Hertz(h) => {
+            println!(
+                "laws             Hertz normal with viscoelastic damping (LIGGGHTS hertz){}",
+                if T::ACTIVE {
+                    " + Mindlin tangential spring with Coulomb cap"
+                } else {
+                    " (frictionless)"
+                }
+            );
+            println!(
+                "E, nu, e, v_ref  {:.6e} Pa, {}, {}, {:.4e} m/s: E* = {:.6e} Pa, G* = {:.6e} Pa, tc = {:.6e} s (undamped impact at v_ref, lightest pair)",
+                h.young,
+                h.poisson,
+                h.restitution,
+                h.impact_velocity,
+                h.effective_modulus(),
+                h.effective_shear_modulus(),
+                r.tc
+            );
+        }
+    }
     if let (true, Some(w)) = (C::ACTIVE, &scene.cohesion) {
         println!(
             "cohesion         capillary bridges (physics.md §3): kappa {:.6e} N/m, f0 = kappa R_max {:.6e} N, water content {}, liquid density {} kg/m3, contact angle {:.2} deg, c {}",
@@ -1039,12 +1063,16 @@ fn print_resolved<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
     );
     for (k, s) in scene.stages.iter().enumerate() {
         let extra = match &s.kind {
-            StageKind::Compaction { pressure, .. } => {
-                format!(
+            StageKind::Compaction { pressure, .. } => match scene.material.normal {
+                config::Normal::Linear => format!(
                     ", stiffness level kn/(p<d>) = {:.4e}",
                     scene.material.kn / (pressure * r.mean_d)
-                )
-            }
+                ),
+                config::Normal::Hertz(h) => format!(
+                    ", stiffness level (E/((1-nu^2) p))^(2/3) = {:.4e}",
+                    (h.young / ((1.0 - h.poisson * h.poisson) * pressure)).powf(2.0 / 3.0)
+                ),
+            },
             _ => String::new(),
         };
         println!(

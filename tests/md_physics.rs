@@ -10,7 +10,7 @@ mod common;
 use common::write_input;
 
 use granmpi::app;
-use granmpi::config::{Damping, Material};
+use granmpi::config::{Damping, Material, Normal};
 use granmpi::domain::{Serial, SimBox};
 use granmpi::io::h5::State;
 use granmpi::laws::linear_dashpot::LinearDashpot;
@@ -30,6 +30,7 @@ fn material(e: f64, clamp: bool) -> Material {
         gamma_t: None,
         mu: 0.0,
         normal_clamp: clamp,
+        normal: Normal::Linear,
     }
 }
 

@@ -14,7 +14,7 @@ use std::time::Duration;
 mod common;
 use common::{mpirun_command, root, run_with_timeout, same_bits_for, small, text, write_input};
 
-use granmpi::config::{Damping, Material};
+use granmpi::config::{Damping, Material, Normal};
 use granmpi::domain::{Serial, SimBox};
 use granmpi::io::h5;
 use granmpi::laws::capillary::{Capillary, TOTAL_QUANTA};
@@ -195,6 +195,7 @@ fn bonded_pair(r2: f64, gap: f64, v: f64) -> Md<LinearDashpot, Off, Capillary> {
         gamma_t: None,
         mu: 0.0,
         normal_clamp: true,
+        normal: Normal::Linear,
     };
     let mut md = Md::with_cohesion(
         p,

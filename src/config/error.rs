@@ -194,7 +194,7 @@ fn required_hint(key: &str) -> String {
         "version" => "the format version of the input file; allowed: 1".into(),
         "method" => "the method; allowed: \"md\", \"cd\"".into(),
         "particles" => "a [particles] table: `count`, `d_min`, `d_max`, `density`, `solid_fraction` to generate a packing, or `file` to read one".into(),
-        "material" => "a [material] table with `kn`, `mu` and `restitution` or `gamma_n`".into(),
+        "material" => "a [material] table with `kn`, `mu` and `restitution` or `gamma_n` (or, with `normal = \"hertz\"`, `young`, `poisson`, `restitution` and `mu`)".into(),
         "kn" => "the normal stiffness kn, N/m; allowed: a number > 0".into(),
         "mu" => "the friction coefficient; allowed: a number >= 0".into(),
         "stage" => "at least one [[stage]] table; allowed kinds: \"compaction\", \"relaxation\", \"run\", \"triaxial\", \"wet\"".into(),

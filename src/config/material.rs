@@ -6,6 +6,7 @@ use super::{Checker, InputError, Method};
 use crate::laws::capillary::Capillary;
 use crate::laws::combos::{Laws, Model};
 use crate::laws::coulomb_spring::CoulombSpring;
+use crate::laws::hertz_mindlin::HertzMindlin;
 use crate::laws::linear_dashpot::LinearDashpot;
 use crate::laws::DampingCoef;
 
@@ -14,18 +15,30 @@ pub use crate::laws::linear_dashpot::Damping;
 /// Contact material.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Material {
-    /// Normal stiffness, N/m.
+    /// Normal stiffness, N/m (the linear law's; 0 with the Hertz law).
     pub kn: f64,
-    /// Tangential stiffness, N/m.
+    /// Tangential stiffness, N/m (the linear law's; 0 with the Hertz law).
     pub kt: f64,
-    /// Normal damping.
+    /// Normal damping (with the Hertz law: its restitution coefficient).
     pub damping: Damping,
-    /// Tangential damping rate, 1/s (None: half the normal damping coefficient).
+    /// Tangential damping rate, 1/s (None: half the normal damping coefficient; always None
+    /// with the Hertz law, whose tangential damping is its own).
     pub gamma_t: Option<f64>,
     /// Friction coefficient.
     pub mu: f64,
     /// Clamp the normal force at zero.
     pub normal_clamp: bool,
+    /// The normal law (and with it the tangential one).
+    pub normal: Normal,
+}
+
+/// The normal law of a material, with the parameters that are its own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Normal {
+    /// Linear spring–dashpot: `kn`, `kt`, `damping`, `gamma_t` of the [`Material`].
+    Linear,
+    /// Hertz with viscoelastic damping and a Mindlin tangential spring (LIGGGHTS's `hertz`).
+    Hertz(HertzMindlin),
 }
 
 /// The liquid of a wet scene, SI units (physics.md §3).
@@ -53,6 +66,10 @@ pub(super) fn material(c: &Checker, method: Method, inp: &Input) -> Result<Mater
             ("restitution", m.restitution.is_some()),
             ("gamma_n", m.gamma_n.is_some()),
             ("gamma_t", m.gamma_t.is_some()),
+            ("normal", m.normal.is_some()),
+            ("young", m.young.is_some()),
+            ("poisson", m.poisson.is_some()),
+            ("impact_velocity", m.impact_velocity.is_some()),
         ] {
             if set {
                 return Err(c.err(
@@ -60,6 +77,35 @@ pub(super) fn material(c: &Checker, method: Method, inp: &Input) -> Result<Mater
                     "is not used by method = \"cd\" (rigid particles: friction `mu` is the only material parameter); allowed in [material]: `mu`",
                 ));
             }
+        }
+    }
+    match m.normal.as_deref() {
+        None | Some("linear") => linear(c, method, inp),
+        Some("hertz") => hertz(c, inp),
+        Some(other) => Err(c.err(
+            "material.normal",
+            format!("unknown normal law \"{other}\"; allowed: \"linear\" (spring-dashpot, the default), \"hertz\" (Hertz-Mindlin)"),
+        )),
+    }
+}
+
+/// The linear spring–dashpot's material.
+fn linear(c: &Checker, method: Method, inp: &Input) -> Result<Material, InputError> {
+    let m = &inp.material;
+    for (k, set, what) in [
+        ("young", m.young.is_some(), "Young's modulus"),
+        ("poisson", m.poisson.is_some(), "Poisson's ratio"),
+        (
+            "impact_velocity",
+            m.impact_velocity.is_some(),
+            "reference impact velocity",
+        ),
+    ] {
+        if set {
+            return Err(c.err(
+                &format!("material.{k}"),
+                format!("is the Hertz law's {what}, not used by the linear spring-dashpot (material.normal = \"linear\", the default); allowed: set material.normal = \"hertz\", or remove it (the linear law's keys: `kn`, `kt`, `restitution`, `gamma_n`, `gamma_t`, `mu`, `normal_clamp`)"),
+            ));
         }
     }
     let kn = match (m.kn, method) {
@@ -84,15 +130,7 @@ pub(super) fn material(c: &Checker, method: Method, inp: &Input) -> Result<Mater
                 "give either `restitution` or `gamma_n`, not both",
             ))
         }
-        (Some(e), None) => {
-            if !(e > 0.0 && e <= 1.0) {
-                return Err(c.err(
-                    "material.restitution",
-                    format!("must be in (0, 1], got {e}"),
-                ));
-            }
-            Damping::Restitution(e)
-        }
+        (Some(e), None) => Damping::Restitution(restitution(c, e)?),
         (None, Some(g)) => Damping::Rate(c.non_negative("material.gamma_n", g)?),
         (None, None) if method == Method::Cd => Damping::Restitution(1.0),
         (None, None) => {
@@ -106,13 +144,8 @@ pub(super) fn material(c: &Checker, method: Method, inp: &Input) -> Result<Mater
         Some(g) => Some(c.non_negative("material.gamma_t", g)?),
         None => None,
     };
-    if !(m.mu.is_finite() && m.mu >= 0.0) {
-        return Err(c.err(
-            "material.mu",
-            format!("must be a finite number >= 0, got {}", m.mu),
-        ));
-    }
-    if inp.effects.friction && kt == 0.0 && m.mu > 0.0 {
+    let mu = mu(c, m.mu)?;
+    if inp.effects.friction && kt == 0.0 && mu > 0.0 {
         return Err(c.err(
             "material.kt",
             "must be > 0 when friction is on with mu > 0 (or set effects.friction = false)",
@@ -123,8 +156,107 @@ pub(super) fn material(c: &Checker, method: Method, inp: &Input) -> Result<Mater
         kt,
         damping,
         gamma_t,
-        mu: m.mu,
+        mu,
         normal_clamp: m.normal_clamp,
+        normal: Normal::Linear,
+    })
+}
+
+/// A friction coefficient, finite and >= 0.
+fn mu(c: &Checker, mu: f64) -> Result<f64, InputError> {
+    if mu.is_finite() && mu >= 0.0 {
+        Ok(mu)
+    } else {
+        Err(c.err(
+            "material.mu",
+            format!("must be a finite number >= 0, got {mu}"),
+        ))
+    }
+}
+
+/// A restitution coefficient, in (0, 1].
+fn restitution(c: &Checker, e: f64) -> Result<f64, InputError> {
+    if e > 0.0 && e <= 1.0 {
+        Ok(e)
+    } else {
+        Err(c.err(
+            "material.restitution",
+            format!("must be in (0, 1], got {e}"),
+        ))
+    }
+}
+
+/// The Hertz–Mindlin material (MD: the CD refusals come first).
+fn hertz(c: &Checker, inp: &Input) -> Result<Material, InputError> {
+    let m = &inp.material;
+    const ALLOWED: &str = "allowed with material.normal = \"hertz\": `young`, `poisson`, `restitution`, `impact_velocity`, `mu`, `normal_clamp`";
+    for (k, set, what) in [
+        ("kn", m.kn.is_some(), "the linear law's normal stiffness (the Hertz stiffness follows from `young`, `poisson` and the overlap)"),
+        ("kt", m.kt.is_some(), "the linear law's tangential stiffness (the Mindlin stiffness 8 G* √(R* δ) follows from `young` and `poisson`)"),
+        ("gamma_n", m.gamma_n.is_some(), "a damping rate of the linear law (the Hertz law's damping is set by `restitution`, as LIGGGHTS's)"),
+        ("gamma_t", m.gamma_t.is_some(), "a damping rate of the linear law (the Mindlin damping follows from `restitution`, as LIGGGHTS's)"),
+    ] {
+        if set {
+            return Err(c.err(
+                &format!("material.{k}"),
+                format!("is not used with material.normal = \"hertz\": it is {what}; {ALLOWED}"),
+            ));
+        }
+    }
+    if inp.effects.cohesion {
+        return Err(c.err(
+            "material.normal",
+            "\"hertz\" with effects.cohesion = true is not compiled (a liquid bridge's viscous part is the normal law's dashpot across the gap, and the Hertz dashpot vanishes with the overlap; see docs/models.md); allowed: material.normal = \"linear\" with cohesion, or \"hertz\" with effects.cohesion = false",
+        ));
+    }
+    let young = c.required(
+        "material.young",
+        m.young,
+        "with material.normal = \"hertz\": Young's modulus E, Pa; allowed: a number > 0",
+    )?;
+    let young = c.positive("material.young", young)?;
+    let poisson = c.required(
+        "material.poisson",
+        m.poisson,
+        "with material.normal = \"hertz\": Poisson's ratio; allowed: a number in (-1, 0.5]",
+    )?;
+    if !(poisson > -1.0 && poisson <= 0.5) {
+        return Err(c.err(
+            "material.poisson",
+            format!(
+                "must be in (-1, 0.5] (the range of an isotropic elastic solid), got {poisson}"
+            ),
+        ));
+    }
+    let e = c.required(
+        "material.restitution",
+        m.restitution,
+        "with material.normal = \"hertz\": the normal restitution coefficient; allowed: (0, 1]",
+    )?;
+    let restitution = restitution(c, e)?;
+    let impact_velocity =
+        c.positive("material.impact_velocity", m.impact_velocity.unwrap_or(1.0))?;
+    let mu = mu(c, m.mu)?;
+    let h = HertzMindlin {
+        young,
+        poisson,
+        restitution,
+        impact_velocity,
+    };
+    if !(h.effective_modulus().is_finite() && h.effective_shear_modulus().is_finite()) {
+        return Err(c.err(
+            "material.young",
+            format!("{young:e} Pa with poisson = {poisson} gives an effective modulus E/(2(1 - nu^2)) that is not a finite number; allowed: a smaller modulus"),
+        ));
+    }
+    Ok(Material {
+        kn: 0.0,
+        kt: 0.0,
+        damping: Damping::Restitution(restitution),
+        gamma_t: None,
+        mu,
+        normal_clamp: m.normal_clamp,
+        normal: Normal::Hertz(h),
     })
 }
 
@@ -178,22 +310,34 @@ impl Material {
 }
 
 impl super::Scene {
-    /// The scene's contact laws, as values: the linear spring–dashpot normal force; the
-    /// tangential spring with a Coulomb cap when friction is on and μ > 0 (its damping
+    /// The scene's contact laws, as values. Linear: the spring–dashpot normal force and,
+    /// when friction is on and μ > 0, the tangential spring with a Coulomb cap (its damping
     /// `gamma_t`, or half the normal damping coefficient); capillary bridges with cohesion.
+    /// Hertz: the Hertz normal force and, with friction and μ > 0, the Mindlin spring (dry:
+    /// the input layer refuses cohesion with it).
     pub fn laws(&self) -> Laws {
         let m = &self.material;
-        let normal = m.linear_dashpot();
-        let tangential = (self.friction && m.mu > 0.0).then(|| CoulombSpring {
-            kt: m.kt,
-            damping: match m.gamma_t {
-                Some(g) => DampingCoef::Rate(g),
-                None => normal.damping_coef().scaled(0.5),
+        let friction = self.friction && m.mu > 0.0;
+        let model = match m.normal {
+            Normal::Linear => {
+                let normal = m.linear_dashpot();
+                let tangential = friction.then(|| CoulombSpring {
+                    kt: m.kt,
+                    damping: match m.gamma_t {
+                        Some(g) => DampingCoef::Rate(g),
+                        None => normal.damping_coef().scaled(0.5),
+                    },
+                    mu: m.mu,
+                });
+                Model::Linear { normal, tangential }
+            }
+            Normal::Hertz(h) => Model::HertzMindlin {
+                normal: h.normal(m.normal_clamp),
+                tangential: friction.then(|| h.tangential(m.mu)),
             },
-            mu: m.mu,
-        });
+        };
         Laws {
-            model: Model::Linear { normal, tangential },
+            model,
             cohesion: self
                 .cohesion
                 .map(|l| Capillary::new(l.surface_tension, l.contact_angle, l.lambda_c)),

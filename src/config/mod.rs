@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 pub use cd::CdSettings;
 pub use error::InputError;
-pub use material::{Damping, Material, Wet};
+pub use material::{Damping, Material, Normal, Wet};
 pub use packing::PackingSource;
 pub use stages::{Stage, StageKind, WallMode};
 use schema::Input;

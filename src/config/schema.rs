@@ -135,6 +135,16 @@ pub struct MaterialIn {
     /// (default true; LAMMPS's gran/hooke/history does not clamp: set false to match it).
     #[serde(default = "default_true")]
     pub normal_clamp: bool,
+    /// The normal law: `"linear"` (spring–dashpot, `kn`; the default) or `"hertz"` (Hertz with
+    /// a Mindlin tangential spring, `young` and `poisson`).
+    pub normal: Option<String>,
+    /// Young's modulus E, Pa (`normal = "hertz"`).
+    pub young: Option<f64>,
+    /// Poisson's ratio ν, in (−1, 0.5] (`normal = "hertz"`).
+    pub poisson: Option<f64>,
+    /// Reference impact velocity, m/s, of the Hertz law's contact time, damping and stiffness
+    /// (`normal = "hertz"`; default 1).
+    pub impact_velocity: Option<f64>,
 }
 
 /// `[effects]`: the physics the scene calls for.
