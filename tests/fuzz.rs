@@ -260,6 +260,10 @@ const KEYS: &[&str] = &[
     "gamma_t",
     "mu",
     "normal_clamp",
+    "normal",
+    "young",
+    "poisson",
+    "impact_velocity",
     "friction",
     "gravity",
     "cohesion",
@@ -312,6 +316,8 @@ const KEYS: &[&str] = &[
 const STRINGS: &[&str] = &[
     "md",
     "cd",
+    "linear",
+    "hertz",
     "walls",
     "periodic",
     "compaction",
@@ -750,11 +756,23 @@ fn good_csv() -> String {
     t
 }
 
-/// Half the time a valid input (the first six, `inputs/quick/`), so that the mutations
-/// reach the packing and the MD or CD set-up; otherwise any.
+/// The number of valid inputs at the head of [`base_inputs`]: those of `inputs/quick/`.
+fn quick_inputs() -> usize {
+    std::fs::read_dir(root().join("inputs/quick"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "in"))
+        })
+        .count()
+}
+
+/// Half the time a valid input (those of `inputs/quick/`, first in `bases`), so that the
+/// mutations reach the packing and the MD or CD set-up; otherwise any.
 fn pick(bases: &[(String, String)], which: usize) -> &(String, String) {
+    static QUICK: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     if which % 2 == 0 {
-        &bases[(which / 2) % 6]
+        &bases[(which / 2) % *QUICK.get_or_init(quick_inputs)]
     } else {
         &bases[(which / 2) % bases.len()]
     }

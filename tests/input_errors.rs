@@ -604,6 +604,262 @@ fn servo_gain_above_one() {
     );
 }
 
+// ---- the normal law: linear or Hertz ----
+
+/// What the refusal of a linear-law key with the Hertz law says.
+const HERTZ_ALLOWED: &str = "allowed with material.normal = \"hertz\": `young`, `poisson`, `restitution`, `impact_velocity`, `mu`, `normal_clamp`";
+
+#[test]
+fn hertz_refuses_kn() {
+    refused(
+        "hertz_with_kn.in",
+        Expect {
+            line: Some(18),
+            key: Some("material.kn"),
+            says: &[
+                "is not used with material.normal = \"hertz\"",
+                "the linear law's normal stiffness",
+                HERTZ_ALLOWED,
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_refuses_kt() {
+    refused(
+        "hertz_with_kt.in",
+        Expect {
+            line: Some(18),
+            key: Some("material.kt"),
+            says: &[
+                "is not used with material.normal = \"hertz\"",
+                "the linear law's tangential stiffness",
+                HERTZ_ALLOWED,
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_refuses_gamma_n() {
+    refused(
+        "hertz_with_gamma_n.in",
+        Expect {
+            line: Some(18),
+            key: Some("material.gamma_n"),
+            says: &[
+                "is not used with material.normal = \"hertz\"",
+                "the Hertz law's damping is set by `restitution`",
+                HERTZ_ALLOWED,
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_refuses_gamma_t() {
+    refused(
+        "hertz_with_gamma_t.in",
+        Expect {
+            line: Some(18),
+            key: Some("material.gamma_t"),
+            says: &[
+                "is not used with material.normal = \"hertz\"",
+                "the Mindlin damping follows from `restitution`",
+                HERTZ_ALLOWED,
+            ],
+        },
+    );
+}
+
+/// What the refusal of a Hertz-law key with the linear law says.
+const LINEAR_ALLOWED: &str = "allowed: set material.normal = \"hertz\", or remove it (the linear law's keys: `kn`, `kt`, `restitution`, `gamma_n`, `gamma_t`, `mu`, `normal_clamp`)";
+
+#[test]
+fn linear_refuses_young() {
+    refused(
+        "linear_with_young.in",
+        Expect {
+            line: Some(16),
+            key: Some("material.young"),
+            says: &[
+                "is the Hertz law's Young's modulus, not used by the linear spring-dashpot",
+                LINEAR_ALLOWED,
+            ],
+        },
+    );
+}
+
+#[test]
+fn linear_refuses_poisson() {
+    refused(
+        "linear_with_poisson.in",
+        Expect {
+            line: Some(17),
+            key: Some("material.poisson"),
+            says: &[
+                "is the Hertz law's Poisson's ratio, not used by the linear spring-dashpot",
+                LINEAR_ALLOWED,
+            ],
+        },
+    );
+}
+
+#[test]
+fn linear_refuses_impact_velocity() {
+    refused(
+        "linear_with_impact_velocity.in",
+        Expect {
+            line: Some(16),
+            key: Some("material.impact_velocity"),
+            says: &[
+                "is the Hertz law's reference impact velocity",
+                LINEAR_ALLOWED,
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_needs_young() {
+    refused(
+        "hertz_without_young.in",
+        Expect {
+            line: Some(12), // the [material] table it belongs in
+            key: Some("material.young"),
+            says: &[
+                "is required with material.normal = \"hertz\"",
+                "Young's modulus E, Pa",
+                "allowed: a number > 0",
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_needs_poisson() {
+    refused(
+        "hertz_without_poisson.in",
+        Expect {
+            line: Some(12),
+            key: Some("material.poisson"),
+            says: &[
+                "is required with material.normal = \"hertz\"",
+                "allowed: a number in (-1, 0.5]",
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_needs_restitution() {
+    refused(
+        "hertz_without_restitution.in",
+        Expect {
+            line: Some(12),
+            key: Some("material.restitution"),
+            says: &[
+                "is required with material.normal = \"hertz\"",
+                "allowed: (0, 1]",
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_young_negative() {
+    refused(
+        "hertz_young_negative.in",
+        Expect {
+            line: Some(14),
+            key: Some("material.young"),
+            says: &["must be a finite number > 0, got -20000000"],
+        },
+    );
+}
+
+#[test]
+fn hertz_poisson_above_one_half() {
+    refused(
+        "hertz_poisson_high.in",
+        Expect {
+            line: Some(15),
+            key: Some("material.poisson"),
+            says: &["must be in (-1, 0.5]", "got 0.6"],
+        },
+    );
+}
+
+#[test]
+fn hertz_impact_velocity_zero() {
+    refused(
+        "hertz_impact_velocity_zero.in",
+        Expect {
+            line: Some(18),
+            key: Some("material.impact_velocity"),
+            says: &["must be a finite number > 0, got 0"],
+        },
+    );
+}
+
+#[test]
+fn hertz_effective_modulus_overflows() {
+    refused(
+        "hertz_modulus_overflow.in",
+        Expect {
+            line: Some(14),
+            key: Some("material.young"),
+            says: &["is not a finite number", "allowed: a smaller modulus"],
+        },
+    );
+}
+
+#[test]
+fn normal_law_unknown() {
+    refused(
+        "normal_unknown.in",
+        Expect {
+            line: Some(13),
+            key: Some("material.normal"),
+            says: &[
+                "unknown normal law \"jkr\"",
+                "allowed: \"linear\" (spring-dashpot, the default), \"hertz\"",
+            ],
+        },
+    );
+}
+
+#[test]
+fn hertz_with_cohesion_is_not_compiled() {
+    refused(
+        "hertz_wet.in",
+        Expect {
+            line: Some(13),
+            key: Some("material.normal"),
+            says: &[
+                "\"hertz\" with effects.cohesion = true is not compiled",
+                "allowed: material.normal = \"linear\" with cohesion, or \"hertz\" with effects.cohesion = false",
+            ],
+        },
+    );
+}
+
+#[test]
+fn cd_refuses_the_hertz_law() {
+    refused(
+        "cd_with_hertz.in",
+        Expect {
+            line: Some(13),
+            key: Some("material.normal"),
+            says: &[
+                "is not used by method = \"cd\"",
+                "allowed in [material]: `mu`",
+            ],
+        },
+    );
+}
+
 // ---- packing files ----
 
 #[test]
@@ -726,6 +982,47 @@ fn valid_input_passes_check() {
         "check created files: {:?}",
         dir_entries(work.path())
     );
+}
+
+#[test]
+fn valid_hertz_input_passes_check() {
+    let input = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/quick/s5-hertz.in");
+    let work = tempfile::tempdir().expect("cannot create a temp dir");
+    let o = granmpi(work.path(), &["check", input.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "check s5-hertz.in: stdout:\n{stdout}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.contains("laws             Hertz normal with viscoelastic damping (LIGGGHTS hertz) + Mindlin tangential spring with Coulomb cap"),
+        "{stdout}"
+    );
+    let hertz = stdout
+        .lines()
+        .find(|l| l.starts_with("E, nu, e, v_ref  "))
+        .unwrap_or_else(|| panic!("no Hertz parameter line in:\n{stdout}"));
+    assert!(
+        hertz.starts_with(
+            "E, nu, e, v_ref  2.000000e7 Pa, 0.3, 0.2, 1.0000e0 m/s: E* = 1.098901e7 Pa"
+        ),
+        "{hertz}"
+    );
+    // the tc it prints is the contact time of the `contact time tc` line
+    let tc = stdout
+        .lines()
+        .find(|l| l.starts_with("contact time tc"))
+        .and_then(|l| l.split_whitespace().nth(3))
+        .unwrap_or_else(|| panic!("no tc in:\n{stdout}"));
+    assert!(hertz.contains(&format!("tc = {tc} s")), "{hertz} / {tc}");
+    assert!(!stdout.contains("kn, kt"), "{stdout}");
+    assert!(
+        stdout.contains("stiffness level (E/((1-nu^2) p))^(2/3) = "),
+        "{stdout}"
+    );
+    assert!(dir_entries(work.path()).is_empty());
 }
 
 #[test]
