@@ -62,7 +62,10 @@ fn collision(e: f64, frac: f64) -> (f64, f64, f64) {
             + 0.5 * md.p.mass[1] * md.p.v[1].norm_squared();
         let (_, _, g) = md.pair_geometry(0);
         if g < 0.0 {
-            s += md.normal.energy(&Touch { overlap: -g, ..Default::default() });
+            s += md.normal.energy(&Touch {
+                overlap: -g,
+                ..Default::default()
+            });
         }
         s
     };

@@ -72,7 +72,13 @@ fn main() {
         let t = Instant::now();
         let rep = nlgs::solve(&bodies, &mut vel, &mut set, &s);
         let secs = t.elapsed().as_secs_f64();
-        let loaded: Vec<f64> = set.spheres.r.iter().map(|r| r[0]).filter(|&f| f > 0.0).collect();
+        let loaded: Vec<f64> = set
+            .spheres
+            .r
+            .iter()
+            .map(|r| r[0])
+            .filter(|&f| f > 0.0)
+            .collect();
         let sum: f64 = loaded.iter().sum();
         // the force statistics of the solution: what each digit of tolerance changes
         let mean = sum / loaded.len() as f64;

@@ -127,3 +127,43 @@ impl std::fmt::Display for StepError {
         }
     }
 }
+
+/// Declares the state of an engine apart from the engine, as rapier keeps its sets apart
+/// from its pipeline: `engine_state!(impl[generics] Engine => State<..> { fields })` defines
+/// `State`, the engine's fields that make up its state (particles, box, walls, clock,
+/// contact histories and what the state file reads of them), with the engine's
+/// `save_state` (a copy), `save_state_into` (a copy into a state's memory) and
+/// `swap_state`. The rest of an engine (neighbour grid, scratch buffers, timers, settings)
+/// is not copied: a last-good snapshot is the state only.
+macro_rules! engine_state {
+    (
+        $(#[$doc:meta])*
+        impl[$($g:tt)*] $engine:ty => $name:ident $(<$($p:ident),*>)? $(where [$($w:tt)*])? {
+            $($(#[$fdoc:meta])* $f:ident: $ty:ty,)*
+        }
+    ) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone)]
+        pub struct $name $(<$($p),*>)? $(where $($w)*)? {
+            $($(#[$fdoc])* pub $f: $ty,)*
+        }
+
+        impl<$($g)*> $engine {
+            /// A copy of the state.
+            pub fn save_state(&self) -> $name $(<$($p),*>)? {
+                $name { $($f: self.$f.clone(),)* }
+            }
+
+            /// Copies the state into `s`, in its memory.
+            pub fn save_state_into(&self, s: &mut $name $(<$($p),*>)?) {
+                $(s.$f.clone_from(&self.$f);)*
+            }
+
+            /// Exchanges the engine's state with `s`.
+            pub fn swap_state(&mut self, s: &mut $name $(<$($p),*>)?) {
+                $(std::mem::swap(&mut self.$f, &mut s.$f);)*
+            }
+        }
+    };
+}
+pub(crate) use engine_state;

@@ -21,7 +21,12 @@ const LAYERS: &[&[&str]] = &[
 
 /// The files (outside `src/domain/mpi_comm.rs`, `src/io/h5/`, `src/app/` and `src/main.rs`)
 /// may not name the `mpi` crate.
-const MPI_ALLOWED: &[&str] = &["src/domain/mpi_comm.rs", "src/io/h5/", "src/app/", "src/main.rs"];
+const MPI_ALLOWED: &[&str] = &[
+    "src/domain/mpi_comm.rs",
+    "src/io/h5/",
+    "src/app/",
+    "src/main.rs",
+];
 
 fn layer_of(module: &str) -> Option<usize> {
     LAYERS.iter().position(|l| l.contains(&module))
@@ -75,7 +80,12 @@ fn crate_imports(code: &str) -> Vec<String> {
 /// root and the binary.
 fn module_of(root: &Path, file: &Path) -> Option<String> {
     let rel = file.strip_prefix(root.join("src")).unwrap();
-    let first = rel.components().next()?.as_os_str().to_string_lossy().to_string();
+    let first = rel
+        .components()
+        .next()?
+        .as_os_str()
+        .to_string_lossy()
+        .to_string();
     let name = first.trim_end_matches(".rs").to_string();
     (name != "lib" && name != "main").then_some(name)
 }
@@ -110,7 +120,10 @@ fn every_module_imports_only_from_the_layers_below_its_own() {
             }
         }
     }
-    assert!(seen > 100, "only {seen} imports found: the sources were not read");
+    assert!(
+        seen > 100,
+        "only {seen} imports found: the sources were not read"
+    );
     assert!(
         uphill.is_empty(),
         "imports that do not point down the layers:\n{:#?}",
@@ -154,7 +167,10 @@ fn the_layer_table_knows_every_module_of_the_library() {
     for l in lib.lines() {
         if let Some(m) = l.strip_prefix("pub mod ") {
             let m = m.trim_end_matches(';');
-            assert!(layer_of(m).is_some(), "src/lib.rs has module {m}, LAYERS does not");
+            assert!(
+                layer_of(m).is_some(),
+                "src/lib.rs has module {m}, LAYERS does not"
+            );
         }
     }
 }

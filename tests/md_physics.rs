@@ -116,7 +116,10 @@ fn energy(md: &Md<LinearDashpot, Off>) -> f64 {
     for k in 0..md.pairs.a.len() {
         let (_, _, gap) = md.pair_geometry(k);
         if gap < 0.0 {
-            e += md.normal.energy(&Touch { overlap: -gap, ..Default::default() });
+            e += md.normal.energy(&Touch {
+                overlap: -gap,
+                ..Default::default()
+            });
         }
     }
     e

@@ -131,6 +131,10 @@ fn a_particle_escaping_through_a_wall_ends_the_run_with_its_id_step_and_position
     // particle 2 flies at 50 m/s into the x-hi wall: soft contacts cannot stop it
     let csv = "id,radius,density,x,y,z,vx,vy,vz,wx,wy,wz\n1,0.001,2600,0.005,0.005,0.005,0,0,0,0,0,0\n2,0.001,2600,0.008,0.005,0.005,50,0,0,0,0,0\n";
     let input = scene(dir.path(), csv, "", WALLED, 5000);
+    let text = std::fs::read_to_string(&input)
+        .unwrap()
+        .replace("log_every = 100", "log_every = 2\nsave_every = 2");
+    std::fs::write(&input, text).unwrap();
     let (e, out) = fails_keeping_the_last_good_state(dir.path(), &input);
     assert!(
         e.contains("particle 2 escaped through wall 1 (x hi) at step"),
@@ -144,6 +148,14 @@ fn a_particle_escaping_through_a_wall_ends_the_run_with_its_id_step_and_position
         good.particles.position.iter().all(|x| x[0] <= 0.01),
         "the kept state is a good one"
     );
+    // the snapshot is the state of the last log row: the same particles, contacts and
+    // clock as the state file written at that step
+    let step = good.meta.step;
+    assert!(step > 0 && step % 2 == 0, "last good at step {step}");
+    let same = h5::read_state(&out.join(format!("state-{step:010}.h5"))).unwrap();
+    assert_eq!(good.meta.time.to_bits(), same.meta.time.to_bits());
+    assert_eq!(good.particles, same.particles);
+    assert_eq!(good.contacts, same.contacts);
 }
 
 #[test]

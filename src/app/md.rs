@@ -160,7 +160,11 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Report for Md<N, T, C> {
             self.migrated,
             self.halo.ghosts as u64,
             self.pairs.a.len() as u64,
-            self.pairs.a.iter().filter(|&&a| (a as usize) < n_own).count() as u64,
+            self.pairs
+                .a
+                .iter()
+                .filter(|&&a| (a as usize) < n_own)
+                .count() as u64,
         ];
         comm.sum_u64(&mut counts);
         lines.push(format!(

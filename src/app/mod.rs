@@ -97,9 +97,9 @@ pub fn run(opts: Options) -> i32 {
             None => setup::build_packing(&scene).map_err(|e| (exit::BAD_INPUT, e.to_string()))?,
         };
         let resolved = match scene.method {
-            config::Method::Md => {
-                Some(setup::resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?)
-            }
+            config::Method::Md => Some(
+                setup::resolve(&scene, &particles).map_err(|e| (exit::BAD_INPUT, e.to_string()))?,
+            ),
             config::Method::Cd => None,
         };
         Ok((pool, scene, particles, sbox, resolved, restart))
@@ -136,9 +136,9 @@ pub fn run(opts: Options) -> i32 {
     }
     let code = match resolved {
         None => pool.install(|| cd::run(&scene, &opts, &comm, particles, sbox, restart)),
-        Some(resolved) => pool.install(|| {
-            md::run(&scene, &opts, &comm, particles, sbox, resolved, restart)
-        }),
+        Some(resolved) => {
+            pool.install(|| md::run(&scene, &opts, &comm, particles, sbox, resolved, restart))
+        }
     };
     after_run(code, universe)
 }

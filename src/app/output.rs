@@ -93,4 +93,3 @@ impl Write for Tee {
         Ok(())
     }
 }
-

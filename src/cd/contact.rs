@@ -20,8 +20,8 @@
 //! list sorted by key would give, whatever the kinds.
 
 use super::local;
-use crate::domain::History;
 use super::nlgs::{Bodies, Velocities};
+use crate::domain::History;
 use crate::particles::V3;
 
 /// A contact's key: (id of a, id of b or the wall's id, feature).

@@ -143,7 +143,9 @@ pub fn apply_all(bodies: &Bodies<'_>, vel: &mut Velocities, set: &ContactSet) {
     for run in &set.runs {
         let k = run.range();
         match run.kind {
-            KindId::Spheres => apply_kind(bodies, vel, &set.spheres.c[k.clone()], &set.spheres.r[k]),
+            KindId::Spheres => {
+                apply_kind(bodies, vel, &set.spheres.c[k.clone()], &set.spheres.r[k])
+            }
             KindId::Walls => apply_kind(bodies, vel, &set.walls.c[k.clone()], &set.walls.r[k]),
         }
     }
@@ -510,15 +512,7 @@ mod tests {
         let down = V3::new(0.0, 0.0, -1.0);
         let mut c = vec![C::wall(0, 4, down, 0.5, 0.4, 0.0)];
         for k in 1..n {
-            c.push(C::pair(
-                k as u32,
-                (k - 1) as u32,
-                down,
-                0.5,
-                0.5,
-                0.4,
-                0.0,
-            ));
+            c.push(C::pair(k as u32, (k - 1) as u32, down, 0.5, 0.5, 0.4, 0.0));
         }
         (b, vel, c)
     }

@@ -3,10 +3,10 @@
 //! CD file as it reads an MD one.
 
 use super::step::{global_sums, Cd};
-use crate::particles::stress::{scale_by_volume, Side};
 use crate::domain::Comm;
 use crate::geometry::sphere_sphere;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State};
+use crate::particles::stress::{scale_by_volume, Side};
 
 impl Cd {
     /// This rank's part of the state: its owned particles with their stresses, and a row for

@@ -116,6 +116,27 @@ pub struct CdTimers {
     pub contact_iterations: u64,
 }
 
+crate::system::engine_state! {
+    /// The state of a CD system ([`Cd::save_state`]): what a last-good snapshot holds, and
+    /// all that the state file reads.
+    impl[] Cd => CdState {
+        /// Particles (owned and ghosts).
+        p: Particles,
+        /// Box.
+        sbox: SimBox,
+        /// Walls.
+        walls: Walls,
+        /// Contacts with their impulses.
+        contacts: ContactSet,
+        /// Ghost lists (and the number of owned particles).
+        halo: Halo,
+        /// Steps done.
+        step: u64,
+        /// Simulated time, s.
+        time: f64,
+    }
+}
+
 /// A CD system: particles in a box, the contacts of the last step and their impulses,
 /// distributed over the ranks like MD's particles (each rank owns the particles of its
 /// domain and holds ghosts of its neighbours'; a contact belongs to the rank that owns its
@@ -409,7 +430,10 @@ impl Cd {
         let n_own = self.halo.n_own;
         self.p.truncate(n_own);
         // the impulses, carried by id to the particles' new owners
-        let warm = self.resumed.take().unwrap_or_else(|| self.contacts.impulses());
+        let warm = self
+            .resumed
+            .take()
+            .unwrap_or_else(|| self.contacts.impulses());
         let mut carried: halo::Carried<Impulse> = warm
             .iter()
             .map(|(k, r)| ((k.0, k.1), Impulse::new(k.2, r)))

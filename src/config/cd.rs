@@ -22,7 +22,11 @@ pub struct CdSettings {
 
 /// The `[cd]` table: required with method = "cd", refused otherwise, and the MD-only
 /// tables and keys refused with it.
-pub(super) fn cd_settings(c: &Checker, method: Method, inp: &Input) -> Result<Option<CdSettings>, InputError> {
+pub(super) fn cd_settings(
+    c: &Checker,
+    method: Method,
+    inp: &Input,
+) -> Result<Option<CdSettings>, InputError> {
     use crate::cd::nlgs::{Criterion, Settings};
     if method == Method::Md {
         if inp.cd.is_some() {

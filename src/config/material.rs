@@ -261,7 +261,11 @@ fn hertz(c: &Checker, inp: &Input) -> Result<Material, InputError> {
 }
 
 /// The `[liquid]` table, checked against `effects.cohesion`.
-pub(super) fn wet(c: &Checker, on: bool, l: Option<&schema::LiquidIn>) -> Result<Option<Wet>, InputError> {
+pub(super) fn wet(
+    c: &Checker,
+    on: bool,
+    l: Option<&schema::LiquidIn>,
+) -> Result<Option<Wet>, InputError> {
     if !on {
         if l.is_some() {
             return Err(c.err(

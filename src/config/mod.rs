@@ -14,8 +14,8 @@ pub use cd::CdSettings;
 pub use error::InputError;
 pub use material::{Damping, Material, Normal, Wet};
 pub use packing::PackingSource;
-pub use stages::{Stage, StageKind, WallMode};
 use schema::Input;
+pub use stages::{Stage, StageKind, WallMode};
 
 /// The method that solves the contacts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,7 +27,6 @@ pub enum Method {
 }
 
 pub use crate::particles::generate::SizeDistribution;
-
 
 /// A validated scene: everything the engine needs, in SI units.
 #[derive(Debug, Clone)]
@@ -255,7 +254,14 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
     let mut stages = Vec::new();
     let mut have_pressure = false;
     for (i, s) in inp.stages.iter().enumerate() {
-        stages.push(stages::stage(&c, i, s, &periodic, &mut have_pressure, method)?);
+        stages.push(stages::stage(
+            &c,
+            i,
+            s,
+            &periodic,
+            &mut have_pressure,
+            method,
+        )?);
     }
     let wet_stages: Vec<usize> = (0..stages.len())
         .filter(|&i| stages[i].kind == StageKind::Wet)

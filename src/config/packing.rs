@@ -39,7 +39,11 @@ pub enum PackingSource {
 }
 
 /// The `[particles]` table of the input file `path`.
-pub(super) fn packing(c: &Checker, path: &Path, p: &ParticlesIn) -> Result<PackingSource, InputError> {
+pub(super) fn packing(
+    c: &Checker,
+    path: &Path,
+    p: &ParticlesIn,
+) -> Result<PackingSource, InputError> {
     let packing = if let Some(f) = &p.file {
         for (k, set) in [
             ("count", p.count.is_some()),

@@ -134,6 +134,36 @@ pub type PairHistory<T, C> = PairHist<<T as TangentialLaw>::History, <C as Cohes
 /// pair that separates at the rebuild step loses its history, as at any other step).
 pub type Carry<T, C> = PairHist<PairHistory<T, C>, bool>;
 
+crate::system::engine_state! {
+    /// The state of an MD system ([`Md::save_state`]): what a last-good snapshot holds, and
+    /// all that the state file and the statistics read.
+    impl[N: NormalLaw, T: TangentialLaw, C: CohesionLaw] Md<N, T, C> => MdState<T, C>
+    where [T: TangentialLaw, C: CohesionLaw] {
+        /// Particles (owned and ghosts).
+        p: Particles,
+        /// Box.
+        sbox: SimBox,
+        /// Walls.
+        walls: Walls,
+        /// Pair list with the histories.
+        pairs: PairList<PairHistory<T, C>>,
+        /// Wall list with the histories.
+        wl: WallList<T::History>,
+        /// Gather lists (the order of a particle's contacts).
+        gather: Gather,
+        /// Ghost lists (and the number of owned particles).
+        halo: Halo,
+        /// Liquid bookkeeping.
+        liquid: liquid::Liquid,
+        /// Cohesion law (its liquid's state).
+        cohesion: C,
+        /// Steps done.
+        step: u64,
+        /// Simulated time, s.
+        time: f64,
+    }
+}
+
 /// The MD system: state plus scratch memory. `C` is the cohesion slot ([`Off`]: dry).
 #[derive(Debug, Clone)]
 pub struct Md<N: NormalLaw, T: TangentialLaw, C: CohesionLaw = Off> {
@@ -819,8 +849,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
             self.walls.force[w] = self.wall_acc[w].value();
         }
         self.walls.contacts = counts;
-        self.walls
-            .update_servo(&self.sbox, self.dt);
+        self.walls.update_servo(&self.sbox, self.dt);
         self.timers.walls += t.elapsed();
     }
 
@@ -864,7 +893,12 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Md<N, T, C> {
     /// Gap of wall contact k.
     pub fn wall_gap(&self, k: usize) -> f64 {
         let i = self.wl.p[k] as usize;
-        sphere_wall::gap(&self.p.x[i], self.p.radius[i], &self.sbox, self.wl.wall[k] as usize)
+        sphere_wall::gap(
+            &self.p.x[i],
+            self.p.radius[i],
+            &self.sbox,
+            self.wl.wall[k] as usize,
+        )
     }
 
     /// Global statistics (collective).

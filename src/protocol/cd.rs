@@ -19,7 +19,7 @@ use std::path::Path;
 
 use super::method::{Method, StageRecord, Terms};
 use super::{write_on_root, Log, RunError};
-use crate::cd::step::{Cd, StepReport};
+use crate::cd::step::{Cd, CdState, StepReport};
 use crate::config::{Scene, Stage};
 use crate::domain::{Comm, SimBox};
 use crate::io::h5::{State, Table};
@@ -136,7 +136,7 @@ impl Method for Cd {
         ke_ratio: "ke/(pV)",
     };
     type Record = StepTable;
-    type Snapshot = Cd;
+    type Snapshot = CdState;
 
     /// Shares the particles out; the smallest diameter for the log.
     fn begin(&mut self, _: &Scene, comm: &dyn Comm, _: &mut Log, _: bool) -> Result<(), RunError> {
@@ -241,16 +241,25 @@ impl Method for Cd {
         Cd::state(self, &scene.text, stage, converged, comm)
     }
 
-    fn snapshot(&self) -> Cd {
-        self.clone()
+    fn snapshot(&self) -> CdState {
+        self.save_state()
     }
 
-    fn snapshot_into(&self, s: &mut Cd) {
-        s.clone_from(self);
+    fn snapshot_into(&self, s: &mut CdState) {
+        self.save_state_into(s);
     }
 
-    fn snapshot_state(&self, s: &mut Cd, scene: &Scene, stage: &str, comm: &dyn Comm) -> State {
-        Cd::state(s, &scene.text, stage, false, comm)
+    fn snapshot_state(
+        &mut self,
+        s: &mut CdState,
+        scene: &Scene,
+        stage: &str,
+        comm: &dyn Comm,
+    ) -> State {
+        self.swap_state(s);
+        let st = Cd::state(self, &scene.text, stage, false, comm);
+        self.swap_state(s);
+        st
     }
 
     fn checkpoint_tables(&mut self, comm: &dyn Comm) -> Vec<Table> {
@@ -259,8 +268,7 @@ impl Method for Cd {
 
     fn wet(&mut self, _: &Scene, _: &dyn Comm, _: &mut Log) -> Result<(), RunError> {
         Err(RunError::Io(
-            "a \"wet\" stage needs capillary cohesion, which contact dynamics does not have"
-                .into(),
+            "a \"wet\" stage needs capillary cohesion, which contact dynamics does not have".into(),
         ))
     }
 

@@ -21,8 +21,8 @@ use std::time::{Duration, Instant};
 use super::{StageRecord, StageReport, Triaxial, TriaxialRow};
 use crate::config::schema::CheckpointIn;
 use crate::domain::Comm;
-use crate::io::h5::{Column, State, Table};
 use crate::io::h5::{scalar, scalar_table};
+use crate::io::h5::{Column, State, Table};
 use crate::system::Stats;
 
 /// Format version of the `/checkpoint` group.

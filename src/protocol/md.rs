@@ -11,7 +11,7 @@ use crate::domain::{wall_id, Comm, SimBox};
 use crate::exact::ExactSum;
 use crate::io::h5::{ContactRows, Meta, ParticleRows, State, Table, WetMeta};
 use crate::laws::{CohesionLaw, LiquidLaw, NormalLaw, TangentialLaw};
-use crate::md::Md;
+use crate::md::{Md, MdState};
 use crate::system::{Stats, StepError};
 use crate::walls::Walls;
 
@@ -130,7 +130,8 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
             .push(T::history_vector(&md.pairs.hist[k].t).into());
         if C::ACTIVE {
             let h = &md.pairs.hist[k].c;
-            rows.volume.push(crate::md::liquid::quanta::<C>(h) as f64 * quantum);
+            rows.volume
+                .push(crate::md::liquid::quanta::<C>(h) as f64 * quantum);
             rows.bonded.push(C::bonded(h) as u8);
         }
         pair_row[k] = Some((a >= n_own, rows.i.len() - 1));
@@ -268,7 +269,7 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Method for Md<N, T, C> {
         ke_ratio: "ke/elastic",
     };
     type Record = ();
-    type Snapshot = Self;
+    type Snapshot = MdState<T, C>;
 
     /// The mean diameter (for the wet reference pressure); a wet scene without a "wet" stage
     /// is wet from the start.
@@ -355,16 +356,25 @@ impl<N: NormalLaw, T: TangentialLaw, C: CohesionLaw> Method for Md<N, T, C> {
         state_of(self, scene, stage, converged, &stats, self.mean_d)
     }
 
-    fn snapshot(&self) -> Self {
-        self.clone()
+    fn snapshot(&self) -> MdState<T, C> {
+        self.save_state()
     }
 
-    fn snapshot_into(&self, s: &mut Self) {
-        s.clone_from(self);
+    fn snapshot_into(&self, s: &mut MdState<T, C>) {
+        self.save_state_into(s);
     }
 
-    fn snapshot_state(&self, s: &mut Self, scene: &Scene, stage: &str, comm: &dyn Comm) -> State {
-        s.state(scene, stage, false, comm)
+    fn snapshot_state(
+        &mut self,
+        s: &mut MdState<T, C>,
+        scene: &Scene,
+        stage: &str,
+        comm: &dyn Comm,
+    ) -> State {
+        self.swap_state(s);
+        let st = Method::state(self, scene, stage, false, comm);
+        self.swap_state(s);
+        st
     }
 
     fn checkpoint_tables(&mut self, comm: &dyn Comm) -> Vec<Table> {

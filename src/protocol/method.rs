@@ -30,7 +30,10 @@ impl StageRecord for () {
         if w.is_empty() {
             Ok(())
         } else {
-            Err(format!("a stage record of {} words, none expected", w.len()))
+            Err(format!(
+                "a stage record of {} words, none expected",
+                w.len()
+            ))
         }
     }
 }
@@ -59,7 +62,8 @@ pub trait Method {
     const TERMS: Terms;
     /// What the method records of a stage in progress.
     type Record: StageRecord;
-    /// A copy of the state, written as the last good state when a step fails.
+    /// The state apart from the engine (particles, box, walls, clock, contact histories),
+    /// copied at each log row and written as the last good state when a step fails.
     type Snapshot;
 
     /// What the method does before the first stage (collective); `resumed`: the run continues
@@ -113,9 +117,10 @@ pub trait Method {
     fn snapshot(&self) -> Self::Snapshot;
     /// Copies the current state into `s`.
     fn snapshot_into(&self, s: &mut Self::Snapshot);
-    /// This rank's part of the state file of a snapshot (collective).
+    /// This rank's part of the state file of a snapshot (collective): the engine computes it
+    /// with the snapshot's state in place of its own, which it then gets back.
     fn snapshot_state(
-        &self,
+        &mut self,
         s: &mut Self::Snapshot,
         scene: &Scene,
         stage: &str,

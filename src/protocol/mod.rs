@@ -317,9 +317,7 @@ pub fn run<M: Method>(
                 checked = true;
                 let ke = m.ke_ratio(&stats, target);
                 if m.step_converged()
-                    && criteria_hold(stage, &stats, ke, |p| {
-                        m.walls().stress_error(m.sbox(), p)
-                    })
+                    && criteria_hold(stage, &stats, ke, |p| m.walls().stress_error(m.sbox(), p))
                 {
                     converged = true;
                 }

@@ -9,10 +9,7 @@ use crate::domain::Comm;
 
 /// A triaxial stage's start: its axis, the inward speed of each axial wall (half the strain
 /// rate times the length along the axis), and its record from `sbox`.
-pub(crate) fn start(
-    stage: &Stage,
-    sbox: &crate::domain::SimBox,
-) -> Option<(usize, f64, Triaxial)> {
+pub(crate) fn start(stage: &Stage, sbox: &crate::domain::SimBox) -> Option<(usize, f64, Triaxial)> {
     match &stage.kind {
         StageKind::Triaxial {
             axis,

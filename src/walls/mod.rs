@@ -201,8 +201,7 @@ impl Walls {
                     * 0.5
                     * sbox.len()[w / 2]
                     * (e / pa).abs().min(1.0);
-                let newton =
-                    s.gain * e.abs() / (s.stiffness * self.contacts[w].max(1) as f64 * dt);
+                let newton = s.gain * e.abs() / (s.stiffness * self.contacts[w].max(1) as f64 * dt);
                 strain.min(newton).min(s.max_speed)
             };
             // inward, along the outward normal

@@ -43,4 +43,3 @@ pub fn rows_checksum<T: Checksummed>(data: &[T], width: usize, first: usize) -> 
     }
     sum
 }
-

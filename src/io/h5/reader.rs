@@ -9,7 +9,6 @@ use super::checksum::{rows_checksum, Checksummed, CHECKSUM};
 use super::schema::{check_layout, check_state, is_wet};
 use super::{err, Column, ContactRows, IoError, Meta, ParticleRows, State, Table, WetMeta};
 
-
 /// Reads the extra table `name` of a file (every row; serial): each dataset of the group is
 /// a column, of u64 or f64 values.
 pub fn read_table(path: &Path, name: &str) -> Result<Table, IoError> {
@@ -104,7 +103,6 @@ pub fn check_format(path: &Path) -> Result<u64, String> {
             .into(),
     )
 }
-
 
 /// Reads a state file (any driver wrote it; read serially). A file that is not HDF5, not a
 /// granmpi state file, of another schema version, damaged (HDF5 refuses its metadata), with
@@ -219,7 +217,6 @@ fn read_state_checked(path: &Path) -> Result<State, String> {
     check_state(&state)?;
     Ok(state)
 }
-
 
 /// Reads attribute `name` of `loc`, checked to be of type `T` with the given shape (`[]`: a
 /// scalar); returns its values, flattened.
