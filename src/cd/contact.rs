@@ -371,12 +371,21 @@ impl<K> Default for Of<K> {
 impl<K> Of<K> {
     /// From contacts with their keys, sorted by key, with no impulse yet.
     pub fn sorted(mut found: Vec<(Key, K)>) -> Self {
+        let mut s = Of::default();
+        s.refill(&mut found);
+        s
+    }
+
+    /// Refills the set with `found` sorted by key (impulses 0), in the set's own memory;
+    /// `found` is left empty, its memory kept for the next detection.
+    pub fn refill(&mut self, found: &mut Vec<(Key, K)>) {
         found.sort_unstable_by_key(|e| e.0);
-        Of {
-            r: vec![[0.0; 3]; found.len()],
-            key: found.iter().map(|e| e.0).collect(),
-            c: found.into_iter().map(|e| e.1).collect(),
-        }
+        self.key.clear();
+        self.key.extend(found.iter().map(|e| e.0));
+        self.r.clear();
+        self.r.resize(found.len(), [0.0; 3]);
+        self.c.clear();
+        self.c.extend(found.drain(..).map(|e| e.1));
     }
 
     /// Number of contacts.
@@ -521,6 +530,18 @@ impl ContactSet {
     }
 
     /// Merges the kinds' key orders into runs.
+    /// Refills the set with the contacts found of each kind (as [`ContactSet::new`]), in its
+    /// own memory.
+    pub fn refill(
+        &mut self,
+        spheres: &mut Vec<(Key, SphereSphere)>,
+        walls: &mut Vec<(Key, SphereWall)>,
+    ) {
+        self.spheres.refill(spheres);
+        self.walls.refill(walls);
+        self.order();
+    }
+
     fn order(&mut self) {
         self.runs.clear();
         let (ks, kw) = (&self.spheres.key, &self.walls.key);

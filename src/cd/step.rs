@@ -32,7 +32,7 @@
 
 use std::time::{Duration, Instant};
 
-use super::contact::{AnyContact, ContactSet, Impulse, Key, Of, SphereSphere, SphereWall};
+use super::contact::{AnyContact, ContactSet, Impulse, Key, SphereSphere, SphereWall};
 use super::nlgs::{self, Bodies, Coupling, Report, Settings, Velocities};
 use crate::domain::decomp::{self, Decomp};
 use crate::domain::halo::{self, Halo};
@@ -184,6 +184,9 @@ pub struct Cd {
     grid: CellGrid,
     pairs: PairList<()>,
     wall_list: WallList<()>,
+    /// The contacts a detection finds, before they are sorted (memory kept between steps).
+    found_spheres: Vec<(Key, SphereSphere)>,
+    found_walls: Vec<(Key, SphereWall)>,
 }
 
 /// The velocity changes of shared bodies summed over the ranks through the halo (ghost →
@@ -325,6 +328,8 @@ impl Cd {
             grid: CellGrid::default(),
             pairs: PairList::default(),
             wall_list: WallList::default(),
+            found_spheres: Vec::new(),
+            found_walls: Vec::new(),
         }
     }
 
@@ -512,7 +517,7 @@ impl Cd {
         let bias = |gap: f64, un: f64| {
             (gap.max(0.0) + c * gap.min(0.0) + dt * (1.0 - theta) * un) / (theta * dt)
         };
-        let mut spheres: Vec<(Key, SphereSphere)> = Vec::new();
+        let mut spheres = std::mem::take(&mut self.found_spheres);
         for k in 0..self.pairs.a.len() {
             let (a, b) = (self.pairs.a[k] as usize, self.pairs.b[k] as usize);
             // the rank of the lower id solves the contact
@@ -543,7 +548,7 @@ impl Cd {
                 ),
             ));
         }
-        let mut walls: Vec<(Key, SphereWall)> = Vec::new();
+        let mut walls = std::mem::take(&mut self.found_walls);
         for k in 0..self.wall_list.p.len() {
             let i = self.wall_list.p[k] as usize;
             let w = self.wall_list.wall[k] as usize;
@@ -560,7 +565,8 @@ impl Cd {
                 SphereWall::new(i as u32, w, n, arm, self.params.mu_wall, bias(c.gap, un)),
             ));
         }
-        self.contacts = ContactSet::new(Of::sorted(spheres), Of::sorted(walls));
+        self.contacts.refill(&mut spheres, &mut walls);
+        (self.found_spheres, self.found_walls) = (spheres, walls);
         // warm start: the impulse the same contact had at the end of the last step
         // (the tangents are a fixed function of n, so a contact's frame turns only as much
         // as its normal does in one step)
