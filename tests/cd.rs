@@ -50,6 +50,17 @@ fn quick_s1_is_the_same_bits_run_after_run_and_one_and_two_ranks_agree() {
         assert!(!log.contains("NOT CONVERGED"), "{log}");
     }
     assert!(two[0].contains("2 domains by recursive coordinate bisection"));
+    // the head counts every particle once, however many ranks share them
+    assert!(
+        one[0].contains("# 400 rigid spheres, 1 rank(s)"),
+        "{}",
+        one[0]
+    );
+    assert!(
+        two[0].contains("# 400 rigid spheres, 2 rank(s)"),
+        "{}",
+        two[0]
+    );
     let a = h5::read_state(&dir.path().join("runs-s1/r1t1/final.h5")).unwrap();
     let b = h5::read_state(&dir.path().join("runs-s1two/r2t1/final.h5")).unwrap();
     assert_eq!(a.meta.method, "cd");
@@ -279,4 +290,27 @@ fn a_cd_triaxial_stage_loads_the_axis_and_holds_the_sides() {
     }
     assert!(last[4] > 110.0, "axial stress {}", last[4]);
     assert!(last[7] > 0.05, "q/p {}", last[7]);
+}
+
+#[test]
+fn an_interpenetration_beyond_the_bound_ends_the_stage_not_converged() {
+    // 100 spheres compacted to static, with a bound no packing can keep (1e-9 d_min): the
+    // stage meets its other criteria, and still ends NOT CONVERGED, naming the step
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("inputs/quick/s1.in"))
+        .unwrap()
+        .replace("count = 800\n", "count = 100\n")
+        .replace(
+            "max_sweeps = 5000",
+            "max_sweeps = 5000\nmax_interpenetration = 1e-9",
+        );
+    let input = write_input(dir.path(), "bound.in", &text);
+    let out = dir.path().join("out");
+    let log = run_ok(1, 1, &input, &out);
+    assert!(
+        log.contains("NOT CONVERGED") && log.contains("beyond cd.max_interpenetration = 1.0e-9"),
+        "{log}"
+    );
+    let st = h5::read_state(&out.join("final.h5")).unwrap();
+    assert!(!st.meta.converged);
 }

@@ -27,6 +27,11 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
         theta: s.theta,
         alert: s.alert.unwrap_or(2e-3 * rmin),
         push_out: s.push_out,
+        // the correction of overlaps, from the bound on them (docs/accuracy.md)
+        recovery: s
+            .recovery
+            .unwrap_or(s.max_interpenetration * 2.0 * rmin / (50.0 * s.dt)),
+        slop: s.slop.unwrap_or(0.2 * s.max_interpenetration * 2.0 * rmin),
         mu: if scene.friction {
             scene.material.mu
         } else {
@@ -43,6 +48,8 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
     let mut cd = Cd::new(particles, sbox, params);
     cd.balance_threshold = scene.balance_threshold;
     cd.wall_mass = wall_mass;
+    cd.max_interpenetration = s.max_interpenetration;
+    cd.wall_max_speed = scene.max_wall_speed.unwrap_or(f64::INFINITY);
     cd
 }
 
@@ -62,14 +69,17 @@ fn print_check(scene: &Scene, cd: &Cd) {
     println!("friction         mu {} (walls {})", pr.mu, pr.mu_wall);
     println!("dt, theta        {:.6e} s, {}", pr.dt, pr.theta);
     println!(
-        "alert distance   {:.4e} m (+ 2 v_max dt each step); overlaps pushed out at {} per step",
-        pr.alert, pr.push_out
+        "alert distance   {:.4e} m (+ 2 v_max dt each step); overlaps beyond {:.4e} m pushed out at {} per step, at most at {:.4e} m/s; a stage fails beyond {:.1e} d_min",
+        pr.alert, pr.slop, pr.push_out, pr.recovery, cd.max_interpenetration
     );
     println!(
         "solver           {:?} <= {:.1e}, at most {} sweeps, checked every {}, halo exchange every {} sweep(s)",
         s.criterion, s.tolerance, s.max_sweeps, s.check_every, s.exchange_every
     );
-    println!("wall mass        {:.6e} kg", cd.wall_mass);
+    println!(
+        "wall mass        {:.6e} kg, largest speed under the pressure {:.4e} m/s",
+        cd.wall_mass, cd.wall_max_speed
+    );
     for (k, st) in scene.stages.iter().enumerate() {
         let extra = match &st.kind {
             StageKind::Compaction { pressure, .. } => {
@@ -139,6 +149,8 @@ pub fn run(
         }
         return exit::OK;
     }
+    // (every rank holds the whole packing until it is shared out: share it first, then count)
+    cd.distribute(comm);
     let n = comm_sum(comm, cd.n_own() as u64);
     let mut intro = Vec::new();
     if let (Some(r), Some((_, same))) = (&restart, &progress) {

@@ -55,6 +55,10 @@ pub struct Params {
     pub alert: f64,
     /// Share of an existing overlap removed per step, in [0, 1].
     pub push_out: f64,
+    /// Largest velocity at which an overlap is pushed out, m/s (infinite: no cap).
+    pub recovery: f64,
+    /// Overlap left alone, m: only what exceeds it is pushed out.
+    pub slop: f64,
     /// Friction between particles.
     pub mu: f64,
     /// Friction with the walls.
@@ -157,8 +161,13 @@ pub struct Cd {
     pub walls: Walls,
     /// Mass of a stress-controlled wall, kg.
     pub wall_mass: f64,
+    /// Largest speed the pressure gives a stress-controlled wall, m/s (its free velocity is
+    /// capped; contacts may push it faster).
+    pub wall_max_speed: f64,
     /// The smallest diameter of all ranks' particles, m (the log's unit of overlaps).
     pub d_min: f64,
+    /// Largest interpenetration a stage may reach at any step, over `d_min`.
+    pub max_interpenetration: f64,
     /// Steps done.
     pub step: u64,
     /// Time, s.
@@ -312,7 +321,9 @@ impl Cd {
             resumed: None,
             walls: Walls::fixed(&sbox),
             wall_mass: 0.0,
+            wall_max_speed: f64::INFINITY,
             d_min: 0.0,
+            max_interpenetration: f64::INFINITY,
             step: 0,
             time: 0.0,
             decomp: Decomp::single(sbox.periodic),
@@ -513,9 +524,15 @@ impl Cd {
         self.grid.bin(&y);
         neighbor::build_pairs(&self.grid, p, &g, &self.sbox, alert, n_own, &mut self.pairs);
         neighbor::build_walls(p, n_own, &self.sbox, alert, &mut self.wall_list);
-        let c = self.params.push_out;
+        let (c, cap) = (self.params.push_out, -self.params.recovery * theta * dt);
+        let slop = self.params.slop;
         let bias = |gap: f64, un: f64| {
-            (gap.max(0.0) + c * gap.min(0.0) + dt * (1.0 - theta) * un) / (theta * dt)
+            let g = if gap >= 0.0 {
+                gap
+            } else {
+                (c * (gap + slop).min(0.0)).max(cap)
+            };
+            (g + dt * (1.0 - theta) * un) / (theta * dt)
         };
         let mut spheres = std::mem::take(&mut self.found_spheres);
         for k in 0..self.pairs.a.len() {
@@ -606,11 +623,21 @@ impl Cd {
             inv_inertia: &self.p.inv_inertia,
             wall_inv_mass: self.wall_inv_mass(),
         };
-        // the pressure on the moving walls
+        // the pressure on the moving walls: the same impulse on the two walls of an axis
+        // (the sample's momentum is kept), capped where it would take either beyond the
+        // largest speed
         if let Some(p) = self.walls.target {
-            for w in 0..6 {
-                let area = Walls::area(&self.sbox, w);
-                vel.wall[w] -= dt * p * area * bodies.wall_inv_mass[w];
+            let inv = bodies.wall_inv_mass;
+            for k in 0..3 {
+                let mut j = dt * p * Walls::area(&self.sbox, 2 * k);
+                for w in [2 * k, 2 * k + 1] {
+                    if inv[w] > 0.0 {
+                        j = j.min(((vel.wall[w] + self.wall_max_speed) / inv[w]).max(0.0));
+                    }
+                }
+                for w in [2 * k, 2 * k + 1] {
+                    vel.wall[w] -= j * inv[w];
+                }
             }
         }
         let mut coupling = HaloCoupling::new(&self.halo, comm, &vel);
@@ -803,6 +830,8 @@ mod tests {
             theta: 1.0,
             alert: 1e-5,
             push_out: 0.0,
+            recovery: f64::INFINITY,
+            slop: 0.0,
             mu: 0.4,
             mu_wall: 0.4,
             gravity: V3::new(0.0, 0.0, -9.81),
@@ -965,12 +994,18 @@ mod tests {
     /// 64 spheres of radii 0.5 to 1 mm (size ratio 2) jittered on a loose lattice in a
     /// 9.6 mm cube (seeded).
     fn loose(seed: u64) -> Particles {
+        jittered(seed, [4, 4, 4])
+    }
+
+    /// `n[0] × n[1] × n[2]` spheres of radii 0.5 to 1 mm jittered on a lattice of 2.4 mm
+    /// (seeded).
+    fn jittered(seed: u64, n: [usize; 3]) -> Particles {
         let mut rng = Pcg64::seed_from_u64(seed);
         let mut p = Particles::default();
         let mut id = 1;
-        for z in 0..4 {
-            for y in 0..4 {
-                for x in 0..4 {
+        for z in 0..n[2] {
+            for y in 0..n[1] {
+                for x in 0..n[0] {
                     let r = 0.5e-3 + 0.5e-3 * rng.random::<f64>();
                     let mut j = |k: usize| {
                         1.2e-3 + 2.4e-3 * k as f64 + 0.1e-3 * (rng.random::<f64>() - 0.5)
@@ -981,6 +1016,114 @@ mod tests {
             }
         }
         p
+    }
+
+    /// The overlap correction of the inputs' defaults for spheres of smallest diameter `d`:
+    /// what exceeds 2e-4 d is pushed out, at most at the bound 1e-3 d per 50 steps.
+    fn corrected(mut pr: Params, d: f64) -> Params {
+        pr.push_out = 1.0;
+        pr.slop = 2e-4 * d;
+        pr.recovery = 1e-3 * d / (50.0 * pr.dt);
+        pr
+    }
+
+    #[test]
+    fn a_wall_contact_at_rest_does_not_oscillate_and_an_overlap_leaves_at_the_capped_speed() {
+        // one sphere between the floor and a stress-controlled lid (x, y periodic, no
+        // gravity), both overlapping it by 1e-3 d: the correction pushes them apart at the
+        // capped speed until the overlaps are the allowed one, then nothing moves and the
+        // lid's force is p A at every step
+        let (r, d) = (1e-3, 2e-3);
+        let mut p = Particles::default();
+        p.push(1, r, 2600.0, V3::new(4e-3, 4e-3, r - 1e-3 * d));
+        let mut pr = corrected(params(1e-4), d);
+        pr.gravity = V3::zeros();
+        pr.mu_wall = 0.0;
+        pr.solver.tolerance = 1e-10;
+        let sbox = SimBox {
+            lo: V3::zeros(),
+            hi: V3::new(8e-3, 8e-3, 2.0 * r - 2e-3 * d),
+            periodic: [true, true, false],
+        };
+        let mut cd = Cd::new(p, sbox, pr);
+        cd.set_walls(Some(100.0), 10.0 * cd.p.mass[0]);
+        let mut height = cd.sbox.len()[2];
+        let mut speeds = Vec::new();
+        for step in 0..2000 {
+            let rep = cd.step(&crate::domain::Serial).unwrap();
+            assert!(rep.solve.converged, "step {step}: {rep:?}");
+            let h = cd.sbox.len()[2];
+            let rate = (h - height) / pr.dt;
+            height = h;
+            // the two overlaps leave at most at the capped speed each
+            assert!(
+                rate >= -1e-12 && rate <= 2.0 * pr.recovery * (1.0 + 1e-9),
+                "step {step}: the box grows at {rate} m/s, cap {}",
+                pr.recovery
+            );
+            speeds.push(rate);
+            assert!(
+                rep.max_overlap < 1e-3 * d * (1.0 + 1e-9),
+                "step {step}: {rep:?}"
+            );
+        }
+        // at rest: the overlaps are the allowed one, the lid carries p A at every one of the
+        // last 1000 steps and does not move
+        assert!(
+            (cd.max_overlap() - pr.slop).abs() < 1e-6 * pr.slop,
+            "{}",
+            cd.max_overlap()
+        );
+        assert!(
+            speeds[1000..].iter().all(|v| v.abs() < 1e-12),
+            "{:?}",
+            &speeds[1000..1010]
+        );
+        let lid = cd.walls.stress(&cd.sbox, 5);
+        assert!((lid - 100.0).abs() < 1e-6, "lid stress {lid}");
+        assert!(
+            cd.walls.vel.iter().all(|v| v.abs() < 1e-12),
+            "{:?}",
+            cd.walls.vel
+        );
+    }
+
+    #[test]
+    fn a_tall_column_under_heavy_walls_does_not_creep_into_overlaps() {
+        // 3 × 3 × 12 jittered spheres (d 1 to 2 mm) in a tall box, compacted by six walls
+        // under 100 Pa, each ten times as heavy as the sample, at most 2 cm/s: the largest
+        // overlap stays bounded over the whole run and does not grow once the column is
+        // compacted (at this size it does not creep without the correction either: the creep
+        // of the paper-size samples is measured in docs/accuracy.md)
+        let p = jittered(3, [3, 3, 12]);
+        let mass: f64 = p.mass.iter().sum();
+        let mut pr = corrected(params(2e-4), 1e-3);
+        pr.gravity = V3::zeros();
+        pr.mu_wall = 0.0;
+        pr.solver.tolerance = 1e-4;
+        pr.solver.max_sweeps = 5_000;
+        let mut cd = Cd::new(p, walled([7.2e-3, 7.2e-3, 28.8e-3]), pr);
+        cd.set_walls(Some(100.0), 10.0 * mass);
+        // a slow compaction: the pressure moves a wall at 2 cm/s at most
+        cd.wall_max_speed = 0.02;
+        let v0 = cd.sbox.volume();
+        let mut worst = [0.0f64; 2];
+        for step in 0..2000 {
+            let rep = cd.step(&crate::domain::Serial).unwrap();
+            assert!(rep.solve.residual.is_finite(), "step {step}: {rep:?}");
+            let half = (step >= 1000) as usize;
+            worst[half] = worst[half].max(rep.max_overlap);
+        }
+        assert!(cd.sbox.volume() < 0.6 * v0, "the box did not shrink");
+        // bounded, and not growing: the impacts of the first half leave overlaps of the order
+        // of the solver's tolerance, which are pushed out; the second half's largest overlap
+        // is no larger than the allowed one plus what one step adds
+        assert!(worst[0] < 2e-3 * 1e-3, "first half: {worst:?}");
+        assert!(
+            worst[1] < 1.5 * pr.slop,
+            "second half: {worst:?}, allowed {}",
+            pr.slop
+        );
     }
 
     #[test]

@@ -14,6 +14,14 @@ pub struct CdSettings {
     pub alert: Option<f64>,
     /// Share of an existing overlap removed per step, in [0, 1].
     pub push_out: f64,
+    /// Largest velocity at which an overlap is pushed out, m/s (None: the bound
+    /// `max_interpenetration × d_min` per 50 steps).
+    pub recovery: Option<f64>,
+    /// Overlap left alone, m: only what exceeds it is pushed out (None: a fifth of the
+    /// bound `max_interpenetration × d_min`).
+    pub slop: Option<f64>,
+    /// Largest interpenetration a stage may reach, over the smallest diameter.
+    pub max_interpenetration: f64,
     /// Solver settings (tolerance, criterion, sweep cap, check and exchange intervals).
     pub solver: crate::cd::nlgs::Settings,
     /// Mass of a stress-controlled wall, kg (None: the particles' total mass).
@@ -51,13 +59,12 @@ pub(super) fn cd_settings(
     }
     for (k, set) in [
         ("servo_gain", inp.walls.servo_gain.is_some()),
-        ("max_speed", inp.walls.max_speed.is_some()),
         ("inertial_number", inp.walls.inertial_number.is_some()),
     ] {
         if set {
             return Err(c.err(
                 &format!("walls.{k}"),
-                "belongs to MD's wall servo; in contact dynamics a stress-controlled wall is a rigid body under the force p A (its mass is cd.wall_mass); allowed in [walls] with \"cd\": `friction`",
+                "belongs to MD's wall servo; in contact dynamics a stress-controlled wall is a rigid body under the force p A (its mass is cd.wall_mass); allowed in [walls] with \"cd\": `friction` and `max_speed`",
             ));
         }
     }
@@ -83,13 +90,25 @@ pub(super) fn cd_settings(
         Some(a) => Some(c.non_negative("cd.alert", a)?),
         None => None,
     };
-    let push_out = t.push_out.unwrap_or(0.0);
+    let push_out = t.push_out.unwrap_or(1.0);
     if !(0.0..=1.0).contains(&push_out) {
         return Err(c.err(
             "cd.push_out",
             format!("must be in [0, 1] (the share of an overlap removed per step), got {push_out}"),
         ));
     }
+    let recovery = match t.recovery_velocity {
+        Some(v) => Some(c.positive("cd.recovery_velocity", v)?),
+        None => None,
+    };
+    let slop = match t.allowed_overlap {
+        Some(v) => Some(c.non_negative("cd.allowed_overlap", v)?),
+        None => None,
+    };
+    let max_interpenetration = c.positive(
+        "cd.max_interpenetration",
+        t.max_interpenetration.unwrap_or(1e-3),
+    )?;
     let tolerance = t.tolerance.unwrap_or(1e-4);
     if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 1.0) {
         return Err(c.err(
@@ -137,6 +156,9 @@ pub(super) fn cd_settings(
         theta,
         alert,
         push_out,
+        recovery,
+        slop,
+        max_interpenetration,
         solver,
         wall_mass,
     }))

@@ -246,8 +246,17 @@ pub struct CdIn {
     pub theta: Option<f64>,
     /// Alert distance, m (default 1e-3 of the smallest diameter).
     pub alert: Option<f64>,
-    /// Share of an existing overlap removed per step, in [0, 1] (default 0).
+    /// Share of an overlap beyond `allowed_overlap` removed per step, in [0, 1] (default 1).
     pub push_out: Option<f64>,
+    /// Largest velocity at which an overlap is pushed out, m/s (default: the bound
+    /// `max_interpenetration × d_min` per 50 steps).
+    pub recovery_velocity: Option<f64>,
+    /// Overlap left alone, m: only what exceeds it is pushed out (default: a fifth of the
+    /// bound `max_interpenetration × d_min`).
+    pub allowed_overlap: Option<f64>,
+    /// Largest interpenetration a stage may reach at any step, over the smallest diameter
+    /// (default 1e-3): beyond it the stage ends NOT CONVERGED.
+    pub max_interpenetration: Option<f64>,
     /// Tolerance of the convergence criterion (default 1e-4).
     pub tolerance: Option<f64>,
     /// "residual" (default), "change", "both" or "max".

@@ -100,6 +100,18 @@ impl StepTable {
         ));
     }
 
+    /// The largest interpenetration of the stage's steps, m, and its step (0: no step).
+    fn largest_overlap(&self) -> (f64, u64) {
+        self.rows
+            .lines()
+            .filter_map(|l| {
+                let mut f = l.split(',');
+                let step = f.next()?.parse().ok()?;
+                Some((f.nth(7)?.parse().ok()?, step))
+            })
+            .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a })
+    }
+
     fn write(&self, path: &Path) -> Result<(), String> {
         let tmp = path.with_extension("csv.partial");
         std::fs::write(&tmp, format!("{}{}", Self::HEADER, self.rows))
@@ -299,6 +311,18 @@ impl Method for Cd {
             si + 1
         ));
         Ok(())
+    }
+
+    /// A step's interpenetration beyond `cd.max_interpenetration`.
+    fn stage_failure(&self, table: &StepTable) -> Option<String> {
+        let (x, step) = table.largest_overlap();
+        (x > self.max_interpenetration * self.d_min).then(|| {
+            format!(
+                "the largest interpenetration reached {:.3e} d_min at step {step}, beyond cd.max_interpenetration = {:.1e}",
+                x / self.d_min,
+                self.max_interpenetration
+            )
+        })
     }
 
     fn unconverged(&self) -> (&'static str, String) {

@@ -144,6 +144,11 @@ pub trait Method {
     ) -> Result<(), RunError> {
         Ok(())
     }
+    /// Why a stage that met its criteria still failed (CD: an interpenetration beyond the
+    /// bound at some step of it); it then ends NOT CONVERGED with this reason.
+    fn stage_failure(&self, _record: &Self::Record) -> Option<String> {
+        None
+    }
     /// What a NOT CONVERGED line says of the method: before the colon, and first after it.
     fn unconverged(&self) -> (&'static str, String);
     /// The end of a stage's closing line.

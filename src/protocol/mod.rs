@@ -365,6 +365,10 @@ pub fn run<M: Method>(
         if m.steps() > start && !m.step_converged() {
             converged = false;
         }
+        let failure = m.stage_failure(&record);
+        if failure.is_some() {
+            converged = false;
+        }
         if let Some(mut t) = triaxial.take() {
             t.record(m.steps(), m.time(), &m.walls().stresses(m.sbox()), m.sbox());
             triaxial::finish(&t, si, &stage.name, log, comm, out_dir)?;
@@ -374,7 +378,10 @@ pub fn run<M: Method>(
         let steps = m.steps() - start;
         if !converged {
             all_converged = false;
-            let (before, after) = m.unconverged();
+            let (before, mut after) = m.unconverged();
+            if let Some(f) = &failure {
+                after = format!("{f}, {after}");
+            }
             log.line(&format!(
                 "# WARNING: stage {} \"{}\" NOT CONVERGED after {} steps{before}: {after}unbalanced {:.3e} (max {:.1e}), {} {:.3e} (max {:.1e}){}",
                 si + 1,
