@@ -14,13 +14,16 @@
 //!    sphere pair and sphere–wall pair whose gap is below the alert distance plus what two
 //!    spheres can close in one step at the largest speed (`2 v_max dt`) is a contact;
 //! 3. Signorini on the anticipated gap: a contact may close within the step but not
-//!    overlap more at its end, `g⁺ + dt (θ u_n⁺ + (1 − θ) u_n⁻) ≥ 0` with
-//!    `g⁺ = max(g, 0) + c min(g, 0)`, i.e. the local problem's normal bias is
-//!    `(g⁺ + dt (1 − θ) u_n⁻) / (θ dt)`. `c` is `Params::push_out`: with c = 0 (the
-//!    default) an overlap already there is not pushed out, so no energy is injected, and
-//!    overlaps left by inexact solves stay; with c = 1 an overlap is removed within the
-//!    next step (the anticipated gap of LMGC90's Moreau–Jean), at the price of a separation
-//!    velocity `c |g| / dt`. With θ = 1 (the default) an
+//!    overlap more at its end, `g⁺ + dt (θ u_n⁺ + (1 − θ) u_n⁻) ≥ 0`, i.e. the local
+//!    problem's normal bias is `(g⁺ + dt (1 − θ) u_n⁻) / (θ dt)`. `g⁺ = g` for an open
+//!    contact. For an overlap, only what exceeds the allowed overlap δ_a
+//!    (`Params::slop`) is pushed out, a share c (`Params::push_out`) of it per step, at
+//!    most at the recovery velocity v_rec (`Params::recovery`):
+//!    `g⁺ = max(c min(g + δ_a, 0), −v_rec θ dt)`. With c = 0 an overlap left by an
+//!    inexact solve stays, and the next ones add to it (S1's overlaps grew so). With
+//!    δ_a = 0 and no cap it is LMGC90's anticipated gap, which keeps disturbing a static
+//!    packing. The inputs' defaults are c = 1, δ_a and v_rec from the bound on the
+//!    overlaps (docs/accuracy.md). With θ = 1 (the default) an
 //!    impact ends with `u_n⁺ = 0`, a perfectly inelastic collision; with θ < 1 the bias
 //!    asks for a rebound of `(1 − θ)/θ` of the impact velocity, the price of not
 //!    penetrating with the θ-averaged positions;
