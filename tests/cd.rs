@@ -220,15 +220,29 @@ fn a_lattice_on_domain_boundaries_and_corners_carries_its_weight_on_1_2_and_4_ra
     }
 }
 
+/// `inputs/quick/s1.in` with each `(from, to)` replaced (every `from` must be there),
+/// written to `dir/name`.
+fn quick_s1(dir: &std::path::Path, name: &str, edits: &[(&str, &str)]) -> std::path::PathBuf {
+    let mut text = std::fs::read_to_string(root().join("inputs/quick/s1.in")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "inputs/quick/s1.in: {from:?} expected");
+        text = text.replace(from, to);
+    }
+    write_input(dir, name, &text)
+}
+
 #[test]
 fn the_sweep_cap_is_reported_as_not_converged() {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(root().join("inputs/quick/s1.in"))
-        .unwrap()
-        .replace("count = 800\n", "count = 100\n")
-        .replace("max_sweeps = 5000", "max_sweeps = 2")
-        .replace("max_steps = 20000", "max_steps = 200");
-    let input = write_input(dir.path(), "capped.in", &text);
+    let input = quick_s1(
+        dir.path(),
+        "capped.in",
+        &[
+            ("count = 800\n", "count = 100\n"),
+            ("max_sweeps = 5000", "max_sweeps = 2"),
+            ("max_steps = 20000", "max_steps = 200"),
+        ],
+    );
     let out = dir.path().join("out");
     let log = run_ok(1, 1, &input, &out);
     assert!(
@@ -297,14 +311,17 @@ fn an_interpenetration_beyond_the_bound_ends_the_stage_not_converged() {
     // 100 spheres compacted to static, with a bound no packing can keep (1e-9 d_min): the
     // stage meets its other criteria, and still ends NOT CONVERGED, naming the step
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(root().join("inputs/quick/s1.in"))
-        .unwrap()
-        .replace("count = 800\n", "count = 100\n")
-        .replace(
-            "max_sweeps = 5000",
-            "max_sweeps = 5000\nmax_interpenetration = 1e-9",
-        );
-    let input = write_input(dir.path(), "bound.in", &text);
+    let input = quick_s1(
+        dir.path(),
+        "bound.in",
+        &[
+            ("count = 800\n", "count = 100\n"),
+            (
+                "max_sweeps = 5000",
+                "max_sweeps = 5000\nmax_interpenetration = 1e-9",
+            ),
+        ],
+    );
     let out = dir.path().join("out");
     let log = run_ok(1, 1, &input, &out);
     assert!(

@@ -19,6 +19,7 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
         .cd
         .expect("a CD scene has CD settings (config refuses one without)");
     let (rmin, _) = particles.radius_range();
+    let d_min = 2.0 * rmin;
     let wall_mass = s
         .wall_mass
         .unwrap_or_else(|| particles.mass.iter().sum::<f64>());
@@ -30,8 +31,8 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
         // the correction of overlaps, from the bound on them (docs/accuracy.md)
         recovery: s
             .recovery
-            .unwrap_or(s.max_interpenetration * 2.0 * rmin / (50.0 * s.dt)),
-        slop: s.slop.unwrap_or(0.2 * s.max_interpenetration * 2.0 * rmin),
+            .unwrap_or(s.max_interpenetration * d_min / (50.0 * s.dt)),
+        slop: s.slop.unwrap_or(0.2 * s.max_interpenetration * d_min),
         mu: if scene.friction {
             scene.material.mu
         } else {

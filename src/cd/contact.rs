@@ -529,7 +529,6 @@ impl ContactSet {
         )
     }
 
-    /// Merges the kinds' key orders into runs.
     /// Refills the set with the contacts found of each kind (as [`ContactSet::new`]), in its
     /// own memory.
     pub fn refill(
@@ -542,6 +541,7 @@ impl ContactSet {
         self.order();
     }
 
+    /// Merges the kinds' key orders into runs.
     fn order(&mut self) {
         self.runs.clear();
         let (ks, kw) = (&self.spheres.key, &self.walls.key);
