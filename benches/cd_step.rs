@@ -28,7 +28,7 @@ fn main() {
     let bodies = Bodies {
         inv_mass: &p.inv_mass,
         inv_inertia: &p.inv_inertia,
-        wall_inv_mass: [0.0; 6],
+        ..Default::default()
     };
     // contacts: every pair closer than the alert distance, periodic images included
     let mut contacts = Vec::new();

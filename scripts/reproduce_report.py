@@ -113,8 +113,6 @@ except Exception:
 
 
 def not_run_note(s):
-    if method[s] == "CD":
-        return "scripts/reproduce runs it; paper size takes hours on 2 cores"
     return "scripts/reproduce runs it"
 
 

@@ -239,7 +239,7 @@ fn the_sweep_cap_is_reported_as_not_converged() {
         "capped.in",
         &[
             ("count = 800\n", "count = 100\n"),
-            ("max_sweeps = 5000", "max_sweeps = 2"),
+            ("max_sweeps = 5000", "max_sweeps = 2\nmax_halvings = 0"),
             ("max_steps = 20000", "max_steps = 200"),
         ],
     );
@@ -248,6 +248,32 @@ fn the_sweep_cap_is_reported_as_not_converged() {
     assert!(
         log.contains("the solver did not converge in 2 sweeps"),
         "{log}"
+    );
+    assert!(!log.contains("the step was redone"), "{log}");
+    // halved once: a capped step is redone as two or three steps, its sweeps summed (at
+    // least 2 + 2 × 1 sweeps), and named
+    let halved = quick_s1(
+        dir.path(),
+        "halved.in",
+        &[
+            ("count = 800\n", "count = 100\n"),
+            ("max_sweeps = 5000", "max_sweeps = 2\nmax_halvings = 1"),
+            ("max_steps = 20000", "max_steps = 200"),
+        ],
+    );
+    let log_h = run_ok(1, 1, &halved, &dir.path().join("out-h"));
+    assert!(
+        log_h.contains("a solve reached the sweep cap; the step was redone as 2 steps"),
+        "{log_h}"
+    );
+    let table_h = std::fs::read_to_string(dir.path().join("out-h/cd-steps-1.csv")).unwrap();
+    assert!(
+        table_h
+            .lines()
+            .skip(1)
+            .any(|r| r.split(',').next_back() == Some("2")
+                && r.split(',').nth(2).and_then(|x| x.parse::<u32>().ok()) >= Some(4)),
+        "{table_h}"
     );
     assert!(log.contains("NOT CONVERGED"), "{log}");
     let st = h5::read_state(&out.join("final.h5")).unwrap();

@@ -288,6 +288,8 @@ const KEYS: &[&str] = &[
     "check_every",
     "exchange_every",
     "wall_mass",
+    "wall_overshoot",
+    "max_halvings",
     "kind",
     "name",
     "pressure",

@@ -401,6 +401,26 @@ fn cd_theta_out_of_range() {
 }
 
 #[test]
+fn cd_halvings_and_wall_overshoot_out_of_range() {
+    refused(
+        "cd_max_halvings_big.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd.max_halvings"),
+            says: &["must be an integer in [0, 20]", "got 21"],
+        },
+    );
+    refused(
+        "cd_wall_overshoot_zero.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd.wall_overshoot"),
+            says: &["must be a finite number > 0, got 0"],
+        },
+    );
+}
+
+#[test]
 fn cd_unknown_criterion() {
     refused(
         "cd_criterion_unknown.in",

@@ -20,9 +20,14 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
         .expect("a CD scene has CD settings (config refuses one without)");
     let (rmin, _) = particles.radius_range();
     let d_min = 2.0 * rmin;
-    let wall_mass = s
-        .wall_mass
-        .unwrap_or_else(|| particles.mass.iter().sum::<f64>());
+    // a layer of particles one mean diameter thick in the initial box (docs/models.md):
+    // the same share of the sample's mass at every size, where the sample's mass itself
+    // made a paper-size wall three times heavier, per layer of particles, than a quick one's
+    let wall_mass = s.wall_mass.unwrap_or_else(|| {
+        let n = particles.len().max(1) as f64;
+        let mean_d = 2.0 * particles.radius.iter().sum::<f64>() / n;
+        particles.mass.iter().sum::<f64>() * mean_d / sbox.volume().cbrt()
+    });
     let params = Params {
         dt: s.dt,
         theta: s.theta,
@@ -51,6 +56,8 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
     cd.wall_mass = wall_mass;
     cd.max_interpenetration = s.max_interpenetration;
     cd.wall_max_speed = scene.max_wall_speed.unwrap_or(f64::INFINITY);
+    cd.wall_overshoot = s.wall_overshoot;
+    cd.max_halvings = s.max_halvings;
     cd
 }
 
@@ -78,8 +85,8 @@ fn print_check(scene: &Scene, cd: &Cd) {
         s.criterion, s.tolerance, s.max_sweeps, s.check_every, s.exchange_every
     );
     println!(
-        "wall mass        {:.6e} kg, largest speed under the pressure {:.4e} m/s",
-        cd.wall_mass, cd.wall_max_speed
+        "wall mass        {:.6e} kg, largest speed under the pressure {:.4e} m/s and {} steps of its push p A dt / M; a step whose solve reaches the sweep cap is halved up to {} time(s)",
+        cd.wall_mass, cd.wall_max_speed, cd.wall_overshoot, cd.max_halvings
     );
     for (k, st) in scene.stages.iter().enumerate() {
         let extra = match &st.kind {

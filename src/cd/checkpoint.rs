@@ -159,6 +159,8 @@ impl Cd {
             active: l[5],
             active_pairs: l[6],
             max_overlap: f64::from_bits(l[7]),
+            // (the step's row in the stage record has its substeps)
+            substeps: 1,
             unbalanced: f64::from_bits(l[8]),
         };
         let same = s("ranks", 1)?[0] == comm.size() as u64;

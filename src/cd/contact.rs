@@ -134,8 +134,9 @@ impl Kind for SphereSphere {
     #[inline(always)]
     fn block(&self, bodies: &Bodies<'_>) -> Diagonal {
         let (a, b) = (self.a as usize, self.b as usize);
-        let (ma, ia) = (bodies.inv_mass[a], bodies.inv_inertia[a]);
-        let (mb, ib) = (bodies.inv_mass[b], bodies.inv_inertia[b]);
+        let (ka, kb) = (bodies.share(a), bodies.share(b));
+        let (ma, ia) = (bodies.inv_mass[a] * ka, bodies.inv_inertia[a] * ka);
+        let (mb, ib) = (bodies.inv_mass[b] * kb, bodies.inv_inertia[b] * kb);
         let wn = ma + mb;
         let wt = ma + mb + self.arm_a * self.arm_a * ia + self.arm_b * self.arm_b * ib;
         Diagonal {
@@ -242,9 +243,11 @@ impl Kind for SphereWall {
     #[inline(always)]
     fn block(&self, bodies: &Bodies<'_>) -> Diagonal {
         let a = self.a as usize;
-        let (ma, ia) = (bodies.inv_mass[a], bodies.inv_inertia[a]);
+        let ka = bodies.share(a);
+        let (ma, ia) = (bodies.inv_mass[a] * ka, bodies.inv_inertia[a] * ka);
         // a wall moves along its normal only: no inverse mass across it, no rotation
-        let wn = ma + bodies.wall_inv_mass[self.wall as usize];
+        let w = self.wall as usize;
+        let wn = ma + bodies.wall_inv_mass[w] * bodies.wall_ranks[w].max(1.0);
         let wt = ma + self.arm * self.arm * ia;
         Diagonal {
             inv_wn: 1.0 / wn,
@@ -608,6 +611,13 @@ impl ContactSet {
             .filter(|(_, _, r)| *r != [0.0; 3])
             .map(|(k, _, r)| (k, r))
             .collect()
+    }
+
+    /// Multiplies every impulse by `f`.
+    pub fn scale_impulses(&mut self, f: f64) {
+        for r in self.spheres.r.iter_mut().chain(self.walls.r.iter_mut()) {
+            *r = r.map(|x| x * f);
+        }
     }
 
     /// Sets each contact's impulse to the one its key has in `warm` (sorted by key), 0 when

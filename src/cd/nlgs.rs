@@ -24,8 +24,29 @@ pub struct Bodies<'a> {
     pub inv_mass: &'a [f64],
     /// 1/I (spheres: I = 2/5 m R²).
     pub inv_inertia: &'a [f64],
+    /// The copies of each particle whose contacts are swept, over all ranks (empty: 1
+    /// each): a contact's block counts the particle's `1/m` and `1/I` that many times, as
+    /// `wall_ranks` does a wall's.
+    pub copies: &'a [f64],
     /// 1/M of each wall (0: a fixed wall).
     pub wall_inv_mass: [f64; 6],
+    /// The ranks that solve contacts on each wall (0 counts as 1). Each rank's sweep
+    /// corrects a wall's velocity for its own contacts and the corrections are summed at
+    /// the exchange, so a contact's block counts the wall's `1/M` that many times: each
+    /// rank then takes its share of the correction instead of all of it (with light walls,
+    /// taking all of it on two ranks made the sum overshoot, and some solves cycled
+    /// without end). The velocities still move by the true `1/M`, and the solution the
+    /// sweeps converge to is the same.
+    pub wall_ranks: [f64; 6],
+}
+
+impl Bodies<'_> {
+    /// How many times particle `i`'s inverse mass and inertia count in a block (see
+    /// [`Bodies::copies`]).
+    #[inline(always)]
+    pub fn share(&self, i: usize) -> f64 {
+        self.copies.get(i).map_or(1.0, |k| k.max(1.0))
+    }
 }
 
 /// Body velocities, updated in place by the solver.

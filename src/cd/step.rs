@@ -5,8 +5,9 @@
 //! **Stress-controlled walls** are rigid bodies that move along their normal only, with a
 //! mass M and the external force `−p A` (A the wall's current area): they take part in the
 //! Gauss–Seidel sweep like any body, so at rest the contact forces on a wall balance `p A`
-//! to the solver's tolerance, with no gain to tune. M is set with the walls; the total mass
-//! of the particles is a natural choice.
+//! to the solver's tolerance, with no gain to tune. M is set with the walls (the inputs'
+//! default is a layer of particles), and the pressure's push is capped where it would take
+//! a wall beyond `Cd::wall_overshoot` pushes or `Cd::wall_max_speed`.
 //!
 //! A step, with θ ∈ [1/2, 1]:
 //! 1. free velocities `v_free = v + dt g` (gravity is the only external force);
@@ -28,7 +29,10 @@
 //!    asks for a rebound of `(1 − θ)/θ` of the impact velocity, the price of not
 //!    penetrating with the θ-averaged positions;
 //! 4. Gauss–Seidel (`nlgs`), warm-started with the impulses the same contacts (same ids)
-//!    had at the end of the last step;
+//!    had at the end of the last step; on several ranks a contact's block counts a shared
+//!    body's inverse mass once per rank that sweeps it (`Bodies::copies`,
+//!    `Bodies::wall_ranks`); a solve that reaches the sweep cap is redone as two steps of
+//!    dt/2, up to `Cd::max_halvings` times, before anything moves;
 //! 5. `x += dt (θ v⁺ + (1 − θ) v⁻)`, wrapped into the box on periodic axes.
 //!
 //! Mean contact forces over the step are `r / dt`.
@@ -85,6 +89,9 @@ pub struct StepReport {
     pub active_pairs: u64,
     /// Largest overlap at the end of the step, m.
     pub max_overlap: f64,
+    /// Steps of the scheme the step was made of: 1, or more when a solve that reached the
+    /// sweep cap was redone as two steps of half the time step ([`Cd::max_halvings`]).
+    pub substeps: u32,
     /// Mean |net force| on a particle over the step, `m |v⁺ − v⁻| / dt` (contact forces and
     /// gravity together: zero for a particle at rest), over the mean |contact force|.
     pub unbalanced: f64,
@@ -103,6 +110,7 @@ impl Default for StepReport {
             active: 0,
             active_pairs: 0,
             max_overlap: 0.0,
+            substeps: 1,
             unbalanced: 0.0,
         }
     }
@@ -167,6 +175,13 @@ pub struct Cd {
     /// Largest speed the pressure gives a stress-controlled wall, m/s (its free velocity is
     /// capped; contacts may push it faster).
     pub wall_max_speed: f64,
+    /// The same cap in steps of the pressure's push `p A dt / M` (the lower of the two caps
+    /// applies): when the packing jams and stops a wall within a step, the wall's stress
+    /// overshoots p by at most this factor.
+    pub wall_overshoot: f64,
+    /// Times a step whose solve reaches the sweep cap is redone as two steps of half its
+    /// time step (0: the step is kept, not converged).
+    pub max_halvings: u32,
     /// The smallest diameter of all ranks' particles, m (the log's unit of overlaps).
     pub d_min: f64,
     /// Largest interpenetration a stage may reach at any step, over `d_min`.
@@ -325,6 +340,8 @@ impl Cd {
             walls: Walls::fixed(&sbox),
             wall_mass: 0.0,
             wall_max_speed: f64::INFINITY,
+            wall_overshoot: f64::INFINITY,
+            max_halvings: 0,
             d_min: 0.0,
             max_interpenetration: f64::INFINITY,
             step: 0,
@@ -493,14 +510,25 @@ impl Cd {
         let p = &self.p;
         let (dt, theta) = (self.params.dt, self.params.theta);
         // a pair is a contact when it could touch within the step: the input's alert
-        // distance plus what two spheres can close in one step at the largest speed
+        // distance plus what two spheres can close in one step at the largest speed; a
+        // wall's speed is the one it has after this step's pressure impulse (a light wall
+        // starting from rest would otherwise meet, unseen, a sphere within v dt of it)
+        let inv = self.wall_inv_mass();
+        let wall_speed = (0..6)
+            .map(|w| {
+                let push = self.walls.target.map_or(0.0, |pr| {
+                    dt * pr.abs() * Walls::area(&self.sbox, w) * inv[w]
+                });
+                self.walls.vel[w].abs() + push.min(self.wall_speed_cap(w))
+            })
+            .fold(0.0f64, f64::max);
         let vmax = p.v[..n_own]
             .iter()
             .zip(&p.w)
             .zip(&p.radius)
             .map(|((v, w), r)| v.norm() + w.norm() * r)
             .fold(0.0f64, f64::max)
-            .max(self.walls.vel.iter().fold(0.0f64, |a, v| a.max(v.abs())))
+            .max(wall_speed)
             + self.params.gravity.norm() * dt;
         let vmax = comm.max_f64(vmax);
         let alert = self.params.alert + 2.0 * vmax * dt;
@@ -601,8 +629,90 @@ impl Cd {
         Ok(())
     }
 
-    /// One Moreau–Jean step. Collective.
+    /// For each particle here (owned and ghosts), the number of its copies over all ranks
+    /// whose contacts this step's sweeps visit ([`Bodies::copies`]); empty on one rank.
+    /// Collective.
+    fn swept_copies(&self, comm: &dyn Comm) -> Vec<f64> {
+        if comm.size() == 1 {
+            return Vec::new();
+        }
+        let mut k = vec![0.0; self.p.len()];
+        for (_, c, _) in self.contacts.iter() {
+            k[c.a() as usize] = 1.0;
+            if let Some(b) = c.b() {
+                k[b as usize] = 1.0;
+            }
+        }
+        // the ghosts' marks are added to their owners', whose sums go back to the ghosts
+        self.halo.add_to_owners(&mut k, 1, comm);
+        self.halo.to_ghosts(&mut k, 1, comm);
+        k
+    }
+
+    /// The largest speed the pressure may give wall `w` (see [`Cd::wall_overshoot`]), m/s.
+    fn wall_speed_cap(&self, w: usize) -> f64 {
+        let push = match self.walls.target {
+            Some(p) => self.params.dt * p.abs() * Walls::area(&self.sbox, w) / self.wall_mass,
+            None => 0.0,
+        };
+        self.wall_max_speed.min(self.wall_overshoot * push)
+    }
+
+    /// One step of `params.dt`: one Moreau–Jean step, or, when its solve reaches the sweep
+    /// cap, two of half the time step, each halved again in the same case, up to
+    /// `max_halvings` times (LMGC90 shortens the step in the same case). The step then
+    /// counts once, its sweeps summed, its report the last half's. Collective.
     pub fn step(&mut self, comm: &dyn Comm) -> Result<StepReport, StepError> {
+        let dt = self.params.dt;
+        let r = self.advance(comm, dt, self.max_halvings);
+        self.params.dt = dt;
+        let rep = r?;
+        self.step += 1;
+        self.time += dt;
+        self.last = rep;
+        Ok(rep)
+    }
+
+    /// Advances by `dt` (see [`Cd::step`]); on return the impulses are those of a step of
+    /// `dt` (the forces times `dt`), whatever the steps it took. Collective.
+    fn advance(
+        &mut self,
+        comm: &dyn Comm,
+        dt: f64,
+        halvings: u32,
+    ) -> Result<StepReport, StepError> {
+        self.params.dt = dt;
+        let (first, moved) = self.substep(comm, halvings > 0)?;
+        if moved {
+            return Ok(first);
+        }
+        // the solve reached the cap: nothing has moved; its impulses, for half the step,
+        // are the warm start of the first half
+        self.contacts.scale_impulses(0.5);
+        let a = self.advance(comm, 0.5 * dt, halvings - 1)?;
+        let b = self.advance(comm, 0.5 * dt, halvings - 1)?;
+        self.params.dt = dt;
+        self.contacts.scale_impulses(2.0);
+        Ok(StepReport {
+            solve: Report {
+                sweeps: first.solve.sweeps + a.solve.sweeps + b.solve.sweeps,
+                converged: a.solve.converged && b.solve.converged,
+                ..b.solve
+            },
+            max_overlap: a.max_overlap.max(b.max_overlap),
+            substeps: a.substeps + b.substeps,
+            ..b
+        })
+    }
+
+    /// One Moreau–Jean step of `params.dt`; when `may_reject` and the solve reaches the
+    /// sweep cap, nothing moves (the report says how far the solve got, and false).
+    /// Collective: every rank takes the same branch (the criterion is global).
+    fn substep(
+        &mut self,
+        comm: &dyn Comm,
+        may_reject: bool,
+    ) -> Result<(StepReport, bool), StepError> {
         let t = Instant::now();
         let (dt, theta) = (self.params.dt, self.params.theta);
         self.detect(comm)?;
@@ -621,10 +731,23 @@ impl Cd {
                 vel.wall[w] = u;
             }
         }
+        // the ranks that solve contacts on each wall (see Bodies::wall_ranks)
+        let mut wall_ranks = [0.0; 6];
+        if comm.size() > 1 {
+            let mut on = [0u64; 6];
+            for w in &self.contacts.walls.c {
+                on[w.wall as usize] = 1;
+            }
+            comm.sum_u64(&mut on);
+            wall_ranks = on.map(|k| k as f64);
+        }
+        let copies = self.swept_copies(comm);
         let bodies = Bodies {
             inv_mass: &self.p.inv_mass,
             inv_inertia: &self.p.inv_inertia,
+            copies: &copies,
             wall_inv_mass: self.wall_inv_mass(),
+            wall_ranks,
         };
         // the pressure on the moving walls: the same impulse on the two walls of an axis
         // (the sample's momentum is kept), capped where it would take either beyond the
@@ -635,7 +758,8 @@ impl Cd {
                 let mut j = dt * p * Walls::area(&self.sbox, 2 * k);
                 for w in [2 * k, 2 * k + 1] {
                     if inv[w] > 0.0 {
-                        j = j.min(((vel.wall[w] + self.wall_max_speed) / inv[w]).max(0.0));
+                        let cap = self.wall_speed_cap(w);
+                        j = j.min(((vel.wall[w] + cap) / inv[w]).max(0.0));
                     }
                 }
                 for w in [2 * k, 2 * k + 1] {
@@ -659,6 +783,14 @@ impl Cd {
             .is_some()
         {
             return Err(StepError::Solver { step: self.step });
+        }
+        if may_reject && !solve.converged {
+            self.timers.solve += t.elapsed();
+            let rep = StepReport {
+                solve,
+                ..StepReport::default()
+            };
+            return Ok((rep, false));
         }
         // global sums: [0] net forces m (v⁺ − v⁻) / dt (contacts and gravity together: zero
         // at rest), [1] contact forces |r| / dt, [2] active contacts, [3] of which pairs,
@@ -705,16 +837,15 @@ impl Cd {
         self.walls.vel = vel.wall;
         self.p.v = vel.v;
         self.p.w = vel.w;
-        self.step += 1;
-        self.time += dt;
         let (n, nc) = (all[4].max(1.0), all[2]);
         let mean_f = if nc > 0.0 { all[1] / nc } else { 0.0 };
-        self.last = StepReport {
+        let rep = StepReport {
             solve,
             contacts: all[5] as u64,
             active: all[2] as u64,
             active_pairs: all[3] as u64,
             max_overlap: comm.max_f64(self.max_overlap()),
+            substeps: 1,
             unbalanced: if mean_f > 0.0 {
                 all[0] / n / mean_f
             } else if all[0] == 0.0 {
@@ -724,7 +855,7 @@ impl Cd {
             },
         };
         self.timers.solve += t.elapsed();
-        Ok(self.last)
+        Ok((rep, true))
     }
 
     /// Largest overlap now over this rank's contacts (they include every pair that could
@@ -1089,6 +1220,106 @@ mod tests {
             "{:?}",
             cd.walls.vel
         );
+    }
+
+    #[test]
+    fn a_wall_reaches_the_sphere_at_the_capped_speed_and_its_stress_overshoots_by_the_cap() {
+        // one sphere between two stress-controlled walls (x, y periodic, no gravity), far
+        // from both: the walls accelerate under 100 Pa up to K steps of the pressure's push
+        // p A dt / M and no faster, then stop on the sphere: the momentum M v and the push
+        // bound the stress of the impact by (K + 1) p (the anticipated gap may spread it over
+        // two steps), and it is p once at rest
+        let (r, k) = (1e-3, 5.0);
+        let mut p = Particles::default();
+        p.push(1, r, 2600.0, V3::new(4e-3, 4e-3, 3e-3));
+        let mut pr = corrected(params(2e-4), 2.0 * r);
+        pr.gravity = V3::zeros();
+        pr.mu_wall = 0.0;
+        pr.solver.tolerance = 1e-10;
+        let sbox = SimBox {
+            lo: V3::zeros(),
+            hi: V3::new(8e-3, 8e-3, 6e-3),
+            periodic: [true, true, false],
+        };
+        let mut cd = Cd::new(p, sbox, pr);
+        let mass = 20.0 * cd.p.mass[0];
+        cd.set_walls(Some(100.0), mass);
+        cd.wall_overshoot = k;
+        let cap = k * pr.dt * 100.0 * Walls::area(&cd.sbox, 4) / mass;
+        let (mut peak, mut fastest) = (0.0f64, 0.0f64);
+        for step in 0..1000 {
+            let rep = cd.step(&crate::domain::Serial).unwrap();
+            assert!(rep.solve.converged, "step {step}: {rep:?}");
+            fastest = fastest
+                .max(cd.walls.vel[4].abs())
+                .max(cd.walls.vel[5].abs());
+            peak = peak.max(cd.walls.stress(&cd.sbox, 4));
+        }
+        assert!(fastest <= cap * (1.0 + 1e-12), "{fastest} > cap {cap}");
+        assert!(
+            fastest >= cap * (1.0 - 1e-12),
+            "the walls never reached the cap: {fastest}"
+        );
+        assert!(
+            peak <= (k + 1.0) * 100.0 * (1.0 + 1e-6) && peak >= 0.5 * k * 100.0,
+            "peak wall stress {peak} Pa, expected about {} Pa",
+            (k + 1.0) * 100.0
+        );
+        assert!((cd.walls.stress(&cd.sbox, 4) - 100.0).abs() < 1e-6);
+        assert!(
+            cd.walls.vel.iter().all(|v| v.abs() < 1e-12),
+            "{:?}",
+            cd.walls.vel
+        );
+    }
+
+    #[test]
+    fn a_step_whose_solve_reaches_the_cap_is_redone_in_halves_and_counts_once() {
+        // a loose pile falling on the floor with one sweep per solve: a solve that has
+        // contacts reaches the cap unless one sweep solves it, so such a step is redone in
+        // halves, each halved again in the same case, down to dt / 4 (its sweeps summed),
+        // and still counts as one step of dt; the impulses it
+        // leaves are those of a step of dt (the floor's force is the same whether read with
+        // the sub-step's impulses over its dt or with the step's over dt)
+        let mut pr = params(2e-4);
+        pr.solver = Settings::residual(1e-12, 1, 1);
+        let mut a = Cd::new(loose(5), walled([9.6e-3, 9.6e-3, 20e-3]), pr);
+        a.max_halvings = 2;
+        let mut b = a.clone();
+        b.max_halvings = 0;
+        let (mut halved, mut sweeps) = (0, 0);
+        for step in 1..=400u64 {
+            let ra = a.step(&crate::domain::Serial).unwrap();
+            let rb = b.step(&crate::domain::Serial).unwrap();
+            assert_eq!(a.step, step);
+            assert_eq!(a.time.to_bits(), b.time.to_bits(), "step {step}");
+            assert_eq!(rb.substeps, 1);
+            if a.contacts.is_empty() && ra.substeps == 1 {
+                continue;
+            }
+            if ra.substeps > 1 {
+                // the first solve, and one per sub-step and per halved half's solve:
+                // 1 + 2 + 4 sweeps at most
+                assert!((2..=4).contains(&ra.substeps), "step {step}: {ra:?}");
+                assert!(
+                    ra.solve.sweeps as u32 >= 1 + ra.substeps && ra.solve.sweeps <= 7,
+                    "step {step}: {ra:?}"
+                );
+                halved += 1;
+            }
+            sweeps += ra.solve.sweeps;
+            // the floor's force: the last sub-step's (its impulses over its dt) is the one
+            // the step's impulses give over the step's dt
+            let f = floor_force(&a);
+            assert!(
+                (f - a.walls.force[4]).abs() <= 1e-12 * f.abs(),
+                "step {step}: {f} vs {}",
+                a.walls.force[4]
+            );
+        }
+        assert!(halved > 50, "{halved} steps halved");
+        assert_eq!(a.timers.sweeps as usize, sweeps);
+        assert!(floor_force(&a) > 0.0, "the pile has reached the floor");
     }
 
     #[test]

@@ -24,8 +24,13 @@ pub struct CdSettings {
     pub max_interpenetration: f64,
     /// Solver settings (tolerance, criterion, sweep cap, check and exchange intervals).
     pub solver: crate::cd::nlgs::Settings,
-    /// Mass of a stress-controlled wall, kg (None: the particles' total mass).
+    /// Mass of a stress-controlled wall, kg (None: a layer of particles, the total mass ×
+    /// the mean diameter / the cube root of the initial box volume).
     pub wall_mass: Option<f64>,
+    /// Speed cap of a stress-controlled wall, in steps of the pressure's push `p A dt / M`.
+    pub wall_overshoot: f64,
+    /// Times a step that reaches the sweep cap is redone as two half steps.
+    pub max_halvings: u32,
 }
 
 /// The `[cd]` table: required with method = "cd", refused otherwise, and the MD-only
@@ -151,6 +156,14 @@ pub(super) fn cd_settings(
         Some(m) => Some(c.positive("cd.wall_mass", m)?),
         None => None,
     };
+    let wall_overshoot = c.positive("cd.wall_overshoot", t.wall_overshoot.unwrap_or(3.0))?;
+    let max_halvings = t.max_halvings.unwrap_or(3);
+    if max_halvings > 20 {
+        return Err(c.err(
+            "cd.max_halvings",
+            format!("must be an integer in [0, 20] (a step is halved at most that many times, down to dt / 2^20), got {max_halvings}"),
+        ));
+    }
     Ok(Some(CdSettings {
         dt,
         theta,
@@ -161,5 +174,7 @@ pub(super) fn cd_settings(
         max_interpenetration,
         solver,
         wall_mass,
+        wall_overshoot,
+        max_halvings: max_halvings as u32,
     }))
 }

@@ -267,8 +267,16 @@ pub struct CdIn {
     pub check_every: Option<u64>,
     /// Sweeps between two halo exchanges in a distributed solve (default 1).
     pub exchange_every: Option<u64>,
-    /// Mass of a stress-controlled wall, kg (default: the particles' total mass).
+    /// Mass of a stress-controlled wall, kg (default: the particles' total mass × their
+    /// mean diameter / the cube root of the initial box volume, a layer of particles).
     pub wall_mass: Option<f64>,
+    /// A stress-controlled wall's speed is capped at this many steps of the pressure's push
+    /// `p A dt / M` (default 3): the wall's stress overshoots p by at most this factor when
+    /// the packing jams and stops it within a step.
+    pub wall_overshoot: Option<f64>,
+    /// Times a step whose solve reaches `max_sweeps` is redone as two steps of half the
+    /// time step (default 3: down to dt / 8).
+    pub max_halvings: Option<u64>,
 }
 
 /// One `[[stage]]` of the protocol.

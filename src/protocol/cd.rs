@@ -83,21 +83,34 @@ pub struct StepTable {
 
 impl StepTable {
     const HEADER: &'static str =
-        "step,time,sweeps,converged,residual,change,contacts,active,max_overlap\n";
+        "step,time,sweeps,converged,residual,change,contacts,active,max_overlap,stress_x,stress_y,stress_z,substeps\n";
 
-    fn push(&mut self, step: u64, time: f64, r: &StepReport) {
+    /// A step's row; `stress`: each axis's wall stress (the mean of its two walls), Pa.
+    fn push(&mut self, step: u64, time: f64, r: &StepReport, stress: [f64; 3]) {
         self.steps += 1;
         self.sweeps += r.solve.sweeps as u64;
         self.rows.push_str(&format!(
-            "{step},{time:e},{},{},{:e},{:e},{},{},{:e}\n",
+            "{step},{time:e},{},{},{:e},{:e},{},{},{:e},{:e},{:e},{:e},{}\n",
             r.solve.sweeps,
             r.solve.converged as u8,
             r.solve.residual,
             r.solve.change,
             r.contacts,
             r.active,
-            r.max_overlap
+            r.max_overlap,
+            stress[0],
+            stress[1],
+            stress[2],
+            r.substeps
         ));
+    }
+
+    /// The steps that were redone in shorter steps (see [`Cd::max_halvings`]).
+    fn halved(&self) -> usize {
+        self.rows
+            .lines()
+            .filter(|l| l.split(',').nth(12).is_some_and(|f| f != "1"))
+            .count()
     }
 
     /// The largest interpenetration of the stage's steps, m, and its step (0: no step).
@@ -190,7 +203,15 @@ impl Method for Cd {
         log: &mut Log,
     ) -> Result<(), StepError> {
         let rep = Cd::step(self, comm)?;
-        table.push(self.step, self.time, &rep);
+        let s = self.walls.stresses(&self.sbox);
+        let axes = [0, 1, 2].map(|k| 0.5 * (s[2 * k] + s[2 * k + 1]));
+        table.push(self.step, self.time, &rep, axes);
+        if rep.substeps > 1 {
+            log.line(&format!(
+                "# step {}: a solve reached the sweep cap; the step was redone as {} steps of dt / 2 or shorter, {} sweeps in all",
+                self.step, rep.substeps, rep.solve.sweeps
+            ));
+        }
         if !rep.solve.converged {
             table.unconverged += 1;
             if table.unconverged <= WARN_STEPS {
@@ -300,13 +321,14 @@ impl Method for Cd {
             |f| table.write(f),
         )?;
         log.line(&format!(
-            "# stage {} \"{}\": {} of {} steps converged within {} sweeps (tolerance {:.1e}); {:.1} sweeps per step on average; table cd-steps-{}.csv",
+            "# stage {} \"{}\": {} of {} steps converged within {} sweeps (tolerance {:.1e}), {} of them in shorter steps; {:.1} sweeps per step on average; table cd-steps-{}.csv",
             si + 1,
             stage.name,
             table.steps - table.unconverged,
             table.steps,
             self.params.solver.max_sweeps,
             self.params.solver.tolerance,
+            table.halved(),
             table.sweeps as f64 / table.steps.max(1) as f64,
             si + 1
         ));
