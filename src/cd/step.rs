@@ -516,9 +516,7 @@ impl Cd {
         let inv = self.wall_inv_mass();
         let wall_speed = (0..6)
             .map(|w| {
-                let push = self.walls.target.map_or(0.0, |pr| {
-                    dt * pr.abs() * Walls::area(&self.sbox, w) * inv[w]
-                });
+                let push = if inv[w] > 0.0 { self.push(w) } else { 0.0 };
                 self.walls.vel[w].abs() + push.min(self.wall_speed_cap(w))
             })
             .fold(0.0f64, f64::max);
@@ -629,33 +627,43 @@ impl Cd {
         Ok(())
     }
 
-    /// For each particle here (owned and ghosts), the number of its copies over all ranks
-    /// whose contacts this step's sweeps visit ([`Bodies::copies`]); empty on one rank.
-    /// Collective.
-    fn swept_copies(&self, comm: &dyn Comm) -> Vec<f64> {
+    /// Who sweeps each body this step: for each particle here (owned and ghosts), the
+    /// number of its copies over all ranks whose contacts the sweeps visit
+    /// ([`Bodies::copies`]), and for each wall the number of ranks that have contacts on it
+    /// ([`Bodies::wall_ranks`]); empty and zeros on one rank. Collective.
+    fn swept_copies(&self, comm: &dyn Comm) -> (Vec<f64>, [f64; 6]) {
         if comm.size() == 1 {
-            return Vec::new();
+            return (Vec::new(), [0.0; 6]);
         }
+        let mut on = [0u64; 6];
         let mut k = vec![0.0; self.p.len()];
         for (_, c, _) in self.contacts.iter() {
             k[c.a() as usize] = 1.0;
-            if let Some(b) = c.b() {
-                k[b as usize] = 1.0;
+            match (c.b(), c.wall()) {
+                (Some(b), _) => k[b as usize] = 1.0,
+                (None, Some(w)) => on[w] = 1,
+                (None, None) => {}
             }
         }
+        comm.sum_u64(&mut on);
         // the ghosts' marks are added to their owners', whose sums go back to the ghosts
         self.halo.add_to_owners(&mut k, 1, comm);
         self.halo.to_ghosts(&mut k, 1, comm);
-        k
+        (k, on.map(|n| n as f64))
+    }
+
+    /// The speed one step of the pressure gives a free wall `w` of the walls' mass,
+    /// `dt p A / M`, m/s (0 with no pressure).
+    fn push(&self, w: usize) -> f64 {
+        match self.walls.target {
+            Some(p) => self.params.dt * p.abs() * Walls::area(&self.sbox, w) / self.wall_mass,
+            None => 0.0,
+        }
     }
 
     /// The largest speed the pressure may give wall `w` (see [`Cd::wall_overshoot`]), m/s.
     fn wall_speed_cap(&self, w: usize) -> f64 {
-        let push = match self.walls.target {
-            Some(p) => self.params.dt * p.abs() * Walls::area(&self.sbox, w) / self.wall_mass,
-            None => 0.0,
-        };
-        self.wall_max_speed.min(self.wall_overshoot * push)
+        self.wall_max_speed.min(self.wall_overshoot * self.push(w))
     }
 
     /// One step of `params.dt`: one Moreau–Jean step, or, when its solve reaches the sweep
@@ -731,17 +739,7 @@ impl Cd {
                 vel.wall[w] = u;
             }
         }
-        // the ranks that solve contacts on each wall (see Bodies::wall_ranks)
-        let mut wall_ranks = [0.0; 6];
-        if comm.size() > 1 {
-            let mut on = [0u64; 6];
-            for w in &self.contacts.walls.c {
-                on[w.wall as usize] = 1;
-            }
-            comm.sum_u64(&mut on);
-            wall_ranks = on.map(|k| k as f64);
-        }
-        let copies = self.swept_copies(comm);
+        let (copies, wall_ranks) = self.swept_copies(comm);
         let bodies = Bodies {
             inv_mass: &self.p.inv_mass,
             inv_inertia: &self.p.inv_inertia,
