@@ -249,7 +249,12 @@ pub fn run(
     }
     let s = &cd.params.solver;
     intro.push(format!(
-        "# {n} rigid spheres, {} rank(s), contact dynamics: Moreau–Jean (theta {}), dt {:.4e} s, alert {:.3e} m; nonlinear Gauss–Seidel with the exact local Signorini–Coulomb solution, {:?} <= {:.1e}, at most {} sweeps, checked every {}, {}; wall mass {:.4e} kg",
+        "# {n} rigid {}, {} rank(s), contact dynamics: Moreau–Jean (theta {}), dt {:.4e} s, alert {:.3e} m; nonlinear Gauss–Seidel with the exact local Signorini–Coulomb solution, {:?} <= {:.1e}, at most {} sweeps, checked every {}, {}; wall mass {:.4e} kg",
+        if cd.shapes().is_some() {
+            "convex polyhedra"
+        } else {
+            "spheres"
+        },
         comm.size(),
         cd.params.theta,
         cd.params.dt,

@@ -360,6 +360,11 @@ pub struct Point {
     pub gap: f64,
     /// The normal relative velocity at detection (start of the step), m/s.
     pub un: f64,
+    /// A guard: a point of an axis other than the pair's best one (`poly_poly::
+    /// contact_guarded`). Its gap is a separation along that axis, not the pair's: it is not
+    /// pushed out (a negative gap counts as 0: the axis may not close further) and is not
+    /// an overlap of the pair.
+    pub guard: bool,
 }
 
 impl Point {
@@ -381,6 +386,7 @@ impl Point {
             bias: 0.0,
             gap: 0.0,
             un: 0.0,
+            guard: false,
         }
     }
 

@@ -225,6 +225,8 @@ pub struct Cd {
     /// Each particle's inverse inertia tensor in the lab frame for the step (polyhedra).
     inv_tensor: Vec<[f64; 6]>,
     scratch: poly_poly::Scratch,
+    /// The manifolds of one pair (the best axis's and the guarded ones).
+    manifolds: Vec<poly_poly::Manifold>,
 }
 
 /// The velocity changes of shared bodies summed over the ranks through the halo (ghost →
@@ -377,6 +379,7 @@ impl Cd {
             placed: Vec::new(),
             inv_tensor: Vec::new(),
             scratch: poly_poly::Scratch::default(),
+            manifolds: Vec::new(),
         }
     }
 
@@ -730,7 +733,15 @@ impl Cd {
             } else {
                 (b, a, p.x[a] + d, -d)
             };
-            let Some(m) = poly_poly::contact(
+            // what the two bodies can move relative to each other in the step: twice it
+            // is the margin of the axes guarded besides the best one (poly_poly)
+            let dt = self.params.dt;
+            let motion = ((p.v[b] - p.v[a]).norm()
+                + p.w[a].norm() * p.radius[a]
+                + p.w[b].norm() * p.radius[b]
+                + self.params.gravity.norm() * dt)
+                * dt;
+            poly_poly::contact_guarded(
                 &shapes[p.shape[lo] as usize],
                 &self.placed[lo],
                 &xl,
@@ -740,33 +751,37 @@ impl Cd {
                 dd,
                 p.radius[hi],
                 alert,
+                2.0 * motion,
                 &mut self.scratch,
-            ) else {
-                continue;
-            };
+                &mut self.manifolds,
+            );
             let flip = if lo == a { 1.0 } else { -1.0 };
-            for c in m.points() {
-                if c.gap >= alert {
-                    continue;
+            for (k, m) in self.manifolds.iter().enumerate() {
+                let guard = k > 0;
+                for c in m.points() {
+                    if c.gap >= alert {
+                        continue;
+                    }
+                    let normal = c.normal * flip;
+                    let la = c.point - p.x[a];
+                    let lb = c.point - (p.x[a] + d);
+                    let ua = p.v[a] + p.w[a].cross(&la);
+                    let ub = p.v[b] + p.w[b].cross(&lb);
+                    let un = (ub - ua).dot(&normal);
+                    let mut pt = Point::new(
+                        a as u32,
+                        b as u32,
+                        false,
+                        m.touch.code(),
+                        normal,
+                        la,
+                        lb,
+                        self.params.mu,
+                    );
+                    let g = if guard { c.gap.max(0.0) } else { c.gap };
+                    (pt.bias, pt.gap, pt.un, pt.guard) = (bias(g, un), c.gap, un, guard);
+                    points.push(((p.id[lo], p.id[hi], c.feature), pt));
                 }
-                let normal = c.normal * flip;
-                let la = c.point - p.x[a];
-                let lb = c.point - (p.x[a] + d);
-                let ua = p.v[a] + p.w[a].cross(&la);
-                let ub = p.v[b] + p.w[b].cross(&lb);
-                let un = (ub - ua).dot(&normal);
-                let mut pt = Point::new(
-                    a as u32,
-                    b as u32,
-                    false,
-                    m.touch.code(),
-                    normal,
-                    la,
-                    lb,
-                    self.params.mu,
-                );
-                (pt.bias, pt.gap, pt.un) = (bias(c.gap, un), c.gap, un);
-                points.push(((p.id[lo], p.id[hi], c.feature), pt));
             }
         }
         for k in 0..self.wall_list.p.len() {
@@ -1059,10 +1074,12 @@ impl Cd {
     }
 
     /// Largest overlap now over this rank's contacts (they include every pair that could
-    /// touch).
+    /// touch; a polyhedron pair's guards are separations along other axes than its best
+    /// one, not overlaps).
     pub fn max_overlap(&self) -> f64 {
         self.contacts
             .iter()
+            .filter(|(_, c, _)| !matches!(c, AnyContact::Point(q) if q.guard))
             .map(|(_, c, _)| -self.gap(&c))
             .fold(0.0f64, f64::max)
     }

@@ -142,6 +142,12 @@ pub struct Scratch {
     poly: Vec<Clip>,
     next: Vec<Clip>,
     edges_b: Vec<(V3, V3)>,
+    /// The separation along each face normal of a, then of b, of the last pair.
+    sep_a: Vec<f64>,
+    sep_b: Vec<f64>,
+    /// The edge pairs of the last pair that make a face of the Minkowski difference: the
+    /// two edges, the separation, the axis.
+    sep_edges: Vec<(usize, usize, f64, V3)>,
 }
 
 /// What a clipped point is (see the module's text on features).
@@ -177,9 +183,23 @@ const FACE_TOLERANCE: f64 = 1e-4;
 
 /// The contact points of polyhedron a (shape `sa` placed as `pa`, centre `xa`) with
 /// polyhedron b (`sb`, `pb`) whose centre is at `xa + d` (`d` its periodic image's offset),
-/// when they are closer than `alert` (m); `ra`, `rb` their circumscribed radii.
+/// when they are closer than `alert` (m), `ra`, `rb` their circumscribed radii: the
+/// manifold of the best axis, and, when that axis is an edge pair, besides it those of
+/// the other axes whose separation is within `margin` of the best one's (m), at most
+/// `MAX_GUARDS` of them, the closest first, into `out` (the best first; empty: no contact).
+///
+/// Why: a manifold constrains its own features. When the bodies turn, the best axis can
+/// stop being a face of the Minkowski difference within the step (two edges whose crossing
+/// slides off an end), and the axis that takes over was not constrained: the overlap along
+/// it grows by up to what the bodies move relative to each other in the step, unseen by the
+/// step's solve. Its separation differs from the best one's by at most twice that motion,
+/// so the caller's `margin` is twice the pair's relative motion over the step: the axes
+/// that can become the best within the step are constrained too. A face normal never
+/// stops being a face of the Minkowski difference, so a face's manifold needs no guards
+/// (measured: on the random pairs of the tests, the overlaps the best axis alone missed
+/// were all of edge pairs). A pair at rest has a margin near 0 and one manifold.
 #[allow(clippy::too_many_arguments)]
-pub fn contact(
+pub fn contact_guarded(
     sa: &Shape,
     pa: &Placed,
     xa: &V3,
@@ -189,198 +209,379 @@ pub fn contact(
     d: V3,
     rb: f64,
     alert: f64,
+    margin: f64,
     scratch: &mut Scratch,
-) -> Option<Manifold> {
-    // faces of a: b's lowest extent along each normal over the face's plane
-    let mut face_a = (0usize, f64::NEG_INFINITY);
-    for (k, n) in pa.normals.iter().enumerate() {
-        let (_, lo) = pb.lowest(n, &d);
-        let s = lo - pa.offsets[k];
-        if s > alert {
-            return None;
-        }
-        if s > face_a.1 {
-            face_a = (k, s);
+    out: &mut Vec<Manifold>,
+) {
+    out.clear();
+    let pair = Pair {
+        sa,
+        pa,
+        xa,
+        sb,
+        pb,
+        d,
+        r: ra.min(rb),
+    };
+    let Some(best) = pair.axes(alert, scratch) else {
+        return;
+    };
+    let Some(m) = pair.manifold(best, alert, scratch) else {
+        return;
+    };
+    out.push(m);
+    // a face normal is always a face of the Minkowski difference: its separation after the
+    // step is what its points predict, and the pair's is no less; only an edge pair's axis
+    // can stop being one
+    if margin <= 0.0 || !matches!(best, Axis::Edge(..)) {
+        return;
+    }
+    let floor = best.sep() - margin;
+    let mut others: Vec<Axis> = Vec::new();
+    for (k, &v) in scratch.sep_a.iter().enumerate() {
+        if v >= floor {
+            others.push(Axis::FaceA(k, v));
         }
     }
-    // faces of b (planes m · x = o + m · d from a's centre)
-    let mut face_b = (0usize, f64::NEG_INFINITY);
-    let zero = V3::zeros();
-    for (k, m) in pb.normals.iter().enumerate() {
-        let (_, lo) = pa.lowest(m, &zero);
-        let s = lo - pb.offsets[k] - m.dot(&d);
-        if s > alert {
-            return None;
-        }
-        if s > face_b.1 {
-            face_b = (k, s);
+    for (k, &v) in scratch.sep_b.iter().enumerate() {
+        if v >= floor {
+            others.push(Axis::FaceB(k, v));
         }
     }
-    // edge pairs making a face of the Minkowski difference
-    scratch.edges_b.clear();
-    for e in &sb.edges {
-        let (m1, m2) = (
-            pb.normals[e.faces[0] as usize],
-            pb.normals[e.faces[1] as usize],
-        );
-        let u = pb.vertices[e.b as usize] - pb.vertices[e.a as usize];
-        scratch.edges_b.push((u, m2.cross(&m1)));
+    others.extend(
+        scratch
+            .sep_edges
+            .iter()
+            .filter(|e| e.2 >= floor)
+            .map(|&(i, j, v, n)| Axis::Edge(i, j, v, n)),
+    );
+    others.retain(|a| !a.same(&best));
+    others.sort_by(|a, b| b.sep().total_cmp(&a.sep()));
+    let near = DUPLICATE * pair.r;
+    for axis in others.into_iter().take(MAX_GUARDS) {
+        let Some(mut m) = pair.manifold(axis, alert, scratch) else {
+            continue;
+        };
+        // a point where one already is, along its normal (two faces face to face: the
+        // face of b under the face of a gives the same corners) is left out
+        let mut len = 0;
+        for i in 0..m.len {
+            let c = m.points[i];
+            let twin = out
+                .iter()
+                .flat_map(|o| o.points())
+                .any(|o| (o.point - c.point).norm() < near && o.normal.dot(&c.normal) > PARALLEL);
+            if !twin {
+                m.points[len] = c;
+                len += 1;
+            }
+        }
+        m.len = len;
+        if len > 0 {
+            m.touch = out[0].touch;
+            out.push(m);
+        }
     }
-    let mut edge = (0usize, 0usize, f64::NEG_INFINITY, V3::zeros());
-    for (ia, e) in sa.edges.iter().enumerate() {
-        let (n1, n2) = (
-            pa.normals[e.faces[0] as usize],
-            pa.normals[e.faces[1] as usize],
-        );
-        let bxa = n2.cross(&n1);
-        let ua = pa.vertices[e.b as usize] - pa.vertices[e.a as usize];
-        let pa0 = pa.vertices[e.a as usize];
-        for (ib, f) in sb.edges.iter().enumerate() {
-            let (ub, dxc) = scratch.edges_b[ib];
-            let (m1, m2) = (
-                pb.normals[f.faces[0] as usize],
-                pb.normals[f.faces[1] as usize],
-            );
-            // c = −m1, d = −m2 on the Gauss map of −b
-            let cba = -m1.dot(&bxa);
-            let dba = -m2.dot(&bxa);
-            if cba * dba >= 0.0 {
-                continue;
+}
+
+/// The most axes besides the best one that [`contact_guarded`] constrains.
+pub const MAX_GUARDS: usize = 3;
+
+/// A guard's point closer than this share of the smaller radius to a point already kept,
+/// with normals within about 1.1° (cosine above `PARALLEL`), is the same point: duplicated
+/// points stall Gauss–Seidel (measured: a lattice of cubes face to face on 2 ranks reached
+/// the sweep cap each step).
+const DUPLICATE: f64 = 1e-3;
+const PARALLEL: f64 = 0.9998;
+
+/// A candidate axis and its separation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Axis {
+    /// Face k of a.
+    FaceA(usize, f64),
+    /// Face k of b.
+    FaceB(usize, f64),
+    /// An edge of a, an edge of b, the axis (from a to b).
+    Edge(usize, usize, f64, V3),
+}
+
+impl Axis {
+    fn sep(&self) -> f64 {
+        match *self {
+            Axis::FaceA(_, s) | Axis::FaceB(_, s) | Axis::Edge(_, _, s, _) => s,
+        }
+    }
+
+    fn same(&self, o: &Axis) -> bool {
+        match (*self, *o) {
+            (Axis::FaceA(i, _), Axis::FaceA(j, _)) | (Axis::FaceB(i, _), Axis::FaceB(j, _)) => {
+                i == j
             }
-            let adc = n1.dot(&dxc);
-            let bdc = n2.dot(&dxc);
-            if adc * bdc >= 0.0 || cba * bdc <= 0.0 {
-                continue;
-            }
-            let mut axis = ua.cross(&ub);
-            let l = axis.norm();
-            if l < 1e-6 * ua.norm() * ub.norm() {
-                continue; // parallel edges: the faces' axes cover them
-            }
-            axis /= l;
-            if axis.dot(&pa0) < 0.0 {
-                axis = -axis;
-            }
-            let s = axis.dot(&(pb.vertices[f.a as usize] + d - pa0));
+            (Axis::Edge(i, j, _, _), Axis::Edge(k, l, _, _)) => i == k && j == l,
+            _ => false,
+        }
+    }
+}
+
+/// Two placed polyhedra, b's centre at `xa + d`.
+struct Pair<'a> {
+    sa: &'a Shape,
+    pa: &'a Placed,
+    xa: &'a V3,
+    sb: &'a Shape,
+    pb: &'a Placed,
+    d: V3,
+    /// The smaller circumscribed radius.
+    r: f64,
+}
+
+impl Pair<'_> {
+    /// The separating-axis test: the best axis (None: apart by more than `alert` along
+    /// some axis); the separations along every axis stay in `scratch`.
+    fn axes(&self, alert: f64, scratch: &mut Scratch) -> Option<Axis> {
+        let (sa, pa, sb, pb, d) = (self.sa, self.pa, self.sb, self.pb, self.d);
+        // faces of a: b's lowest extent along each normal over the face's plane
+        let mut face_a = (0usize, f64::NEG_INFINITY);
+        scratch.sep_a.clear();
+        for (k, n) in pa.normals.iter().enumerate() {
+            let (_, lo) = pb.lowest(n, &d);
+            let s = lo - pa.offsets[k];
             if s > alert {
                 return None;
             }
-            if s > edge.2 {
-                edge = (ia, ib, s, axis);
+            scratch.sep_a.push(s);
+            if s > face_a.1 {
+                face_a = (k, s);
             }
         }
-    }
-    let r = ra.min(rb);
-    let b_ref = face_b.1 > face_a.1 + FACE_TOLERANCE * r;
-    let s_face = face_a.1.max(face_b.1);
-    let mut m = Manifold {
-        points: [ContactPoint {
-            point: V3::zeros(),
-            normal: V3::zeros(),
-            gap: 0.0,
-            feature: 0,
-        }; MAX_POINTS],
-        len: 0,
-        touch: Touch::Vertex,
-    };
-    if edge.2 > s_face + EDGE_TOLERANCE * r {
-        let (ea, eb) = (sa.edges[edge.0], sb.edges[edge.1]);
-        let (p, q) = closest_on_segments(
-            pa.vertices[ea.a as usize],
-            pa.vertices[ea.b as usize],
-            pb.vertices[eb.a as usize] + d,
-            pb.vertices[eb.b as usize] + d,
-        );
-        m.points[0] = ContactPoint {
-            point: xa + (p + q) * 0.5,
-            normal: edge.3,
-            gap: edge.2,
-            feature: (2 << 30) | ((edge.0 as u32) << 22) | ((edge.1 as u32) << 14),
-        };
-        m.len = 1;
-        m.touch = Touch::Edge;
-        return Some(m);
-    }
-    // the reference face and the incident body, in a's-centre coordinates
-    let (rs, rp, rshift, is, ip, ishift, k, flag) = if b_ref {
-        (sb, pb, d, sa, pa, zero, face_b.0, 1u32)
-    } else {
-        (sa, pa, zero, sb, pb, d, face_a.0, 0u32)
-    };
-    let n = rp.normals[k];
-    let plane = rp.offsets[k] + n.dot(&rshift);
-    let (deep, _) = ip.lowest(&n, &ishift);
-    let inc = *is
-        .faces_of(deep)
-        .iter()
-        .min_by(|&&f, &&g| {
-            n.dot(&ip.normals[f as usize])
-                .total_cmp(&n.dot(&ip.normals[g as usize]))
+        // faces of b (planes m · x = o + m · d from a's centre)
+        let mut face_b = (0usize, f64::NEG_INFINITY);
+        let zero = V3::zeros();
+        scratch.sep_b.clear();
+        for (k, m) in pb.normals.iter().enumerate() {
+            let (_, lo) = pa.lowest(m, &zero);
+            let s = lo - pb.offsets[k] - m.dot(&d);
+            if s > alert {
+                return None;
+            }
+            scratch.sep_b.push(s);
+            if s > face_b.1 {
+                face_b = (k, s);
+            }
+        }
+        // edge pairs making a face of the Minkowski difference
+        scratch.edges_b.clear();
+        for e in &sb.edges {
+            let (m1, m2) = (
+                pb.normals[e.faces[0] as usize],
+                pb.normals[e.faces[1] as usize],
+            );
+            let u = pb.vertices[e.b as usize] - pb.vertices[e.a as usize];
+            scratch.edges_b.push((u, m2.cross(&m1)));
+        }
+        scratch.sep_edges.clear();
+        let mut edge = (0usize, 0usize, f64::NEG_INFINITY, V3::zeros());
+        for (ia, e) in sa.edges.iter().enumerate() {
+            let (n1, n2) = (
+                pa.normals[e.faces[0] as usize],
+                pa.normals[e.faces[1] as usize],
+            );
+            let bxa = n2.cross(&n1);
+            let ua = pa.vertices[e.b as usize] - pa.vertices[e.a as usize];
+            let pa0 = pa.vertices[e.a as usize];
+            for (ib, f) in sb.edges.iter().enumerate() {
+                let (ub, dxc) = scratch.edges_b[ib];
+                let (m1, m2) = (
+                    pb.normals[f.faces[0] as usize],
+                    pb.normals[f.faces[1] as usize],
+                );
+                // c = −m1, d = −m2 on the Gauss map of −b
+                let cba = -m1.dot(&bxa);
+                let dba = -m2.dot(&bxa);
+                if cba * dba >= 0.0 {
+                    continue;
+                }
+                let adc = n1.dot(&dxc);
+                let bdc = n2.dot(&dxc);
+                if adc * bdc >= 0.0 || cba * bdc <= 0.0 {
+                    continue;
+                }
+                let mut axis = ua.cross(&ub);
+                let l = axis.norm();
+                if l < 1e-6 * ua.norm() * ub.norm() {
+                    continue; // parallel edges: the faces' axes cover them
+                }
+                axis /= l;
+                if axis.dot(&pa0) < 0.0 {
+                    axis = -axis;
+                }
+                let s = axis.dot(&(pb.vertices[f.a as usize] + d - pa0));
+                if s > alert {
+                    return None;
+                }
+                scratch.sep_edges.push((ia, ib, s, axis));
+                if s > edge.2 {
+                    edge = (ia, ib, s, axis);
+                }
+            }
+        }
+        let r = self.r;
+        let s_face = face_a.1.max(face_b.1);
+        Some(if edge.2 > s_face + EDGE_TOLERANCE * r {
+            Axis::Edge(edge.0, edge.1, edge.2, edge.3)
+        } else if face_b.1 > face_a.1 + FACE_TOLERANCE * r {
+            Axis::FaceB(face_b.0, face_b.1)
+        } else {
+            Axis::FaceA(face_a.0, face_a.1)
         })
-        .expect("a vertex has faces") as usize;
-    // the incident face as a polygon, then clipped by each side plane of the reference face
-    scratch.poly.clear();
-    for (j, &v) in is.face(inc).iter().enumerate() {
-        scratch.poly.push(Clip {
-            x: ip.vertices[v as usize] + ishift,
-            label: Label::Vertex(v),
-            line: Line::Edge(is.face_edge_ids(inc)[j]),
-        });
     }
-    let rf = rs.face(k);
-    let rfe = rs.face_edge_ids(k);
-    for j in 0..rf.len() {
-        let p0 = rp.vertices[rf[j] as usize] + rshift;
-        let p1 = rp.vertices[rf[(j + 1) % rf.len()] as usize] + rshift;
-        let side = n.cross(&(p1 - p0)); // inward, for a counter-clockwise face
-        let eps = 1e-12 * side.norm() * r;
-        clip(&scratch.poly, &mut scratch.next, &side, &p0, eps, rfe[j]);
-        std::mem::swap(&mut scratch.poly, &mut scratch.next);
-        if scratch.poly.is_empty() {
+
+    /// The contact points of `axis` (None: none within `alert`).
+    fn manifold(&self, axis: Axis, alert: f64, scratch: &mut Scratch) -> Option<Manifold> {
+        let (sa, pa, sb, pb, d, xa, r) =
+            (self.sa, self.pa, self.sb, self.pb, self.d, self.xa, self.r);
+        let mut m = Manifold {
+            points: [ContactPoint {
+                point: V3::zeros(),
+                normal: V3::zeros(),
+                gap: 0.0,
+                feature: 0,
+            }; MAX_POINTS],
+            len: 0,
+            touch: Touch::Vertex,
+        };
+        let zero = V3::zeros();
+        let (b_ref, k) = match axis {
+            Axis::Edge(ia, ib, s, n) => {
+                let (ea, eb) = (sa.edges[ia], sb.edges[ib]);
+                let (p, q) = closest_on_segments(
+                    pa.vertices[ea.a as usize],
+                    pa.vertices[ea.b as usize],
+                    pb.vertices[eb.a as usize] + d,
+                    pb.vertices[eb.b as usize] + d,
+                );
+                m.points[0] = ContactPoint {
+                    point: xa + (p + q) * 0.5,
+                    normal: n,
+                    gap: s,
+                    feature: (2 << 30) | ((ia as u32) << 22) | ((ib as u32) << 14),
+                };
+                m.len = 1;
+                m.touch = Touch::Edge;
+                return Some(m);
+            }
+            Axis::FaceA(k, _) => (false, k),
+            Axis::FaceB(k, _) => (true, k),
+        };
+        // the reference face and the incident body, in a's-centre coordinates
+        let (rs, rp, rshift, is, ip, ishift, flag) = if b_ref {
+            (sb, pb, d, sa, pa, zero, 1u32)
+        } else {
+            (sa, pa, zero, sb, pb, d, 0u32)
+        };
+        let n = rp.normals[k];
+        let plane = rp.offsets[k] + n.dot(&rshift);
+        let (deep, _) = ip.lowest(&n, &ishift);
+        let inc = *is
+            .faces_of(deep)
+            .iter()
+            .min_by(|&&f, &&g| {
+                n.dot(&ip.normals[f as usize])
+                    .total_cmp(&n.dot(&ip.normals[g as usize]))
+            })
+            .expect("a vertex has faces") as usize;
+        // the incident face as a polygon, then clipped by each side plane of the reference face
+        scratch.poly.clear();
+        for (j, &v) in is.face(inc).iter().enumerate() {
+            scratch.poly.push(Clip {
+                x: ip.vertices[v as usize] + ishift,
+                label: Label::Vertex(v),
+                line: Line::Edge(is.face_edge_ids(inc)[j]),
+            });
+        }
+        let rf = rs.face(k);
+        let rfe = rs.face_edge_ids(k);
+        for j in 0..rf.len() {
+            let p0 = rp.vertices[rf[j] as usize] + rshift;
+            let p1 = rp.vertices[rf[(j + 1) % rf.len()] as usize] + rshift;
+            let side = n.cross(&(p1 - p0)); // inward, for a counter-clockwise face
+            let eps = 1e-12 * side.norm() * r;
+            clip(&scratch.poly, &mut scratch.next, &side, &p0, eps, rfe[j]);
+            std::mem::swap(&mut scratch.poly, &mut scratch.next);
+            if scratch.poly.is_empty() {
+                break;
+            }
+        }
+        // every other vertex of the incident body within the alert distance over the
+        // reference face: where two vertices on different faces are nearly as deep, the
+        // incident face holds only one, and the other sank unseen (measured: a pair whose
+        // deepest vertex alternated between two crept 2e-5 d_min deeper per step)
+        for (v, x) in ip.vertices.iter().enumerate() {
+            let x = x + ishift;
+            if n.dot(&x) - plane > alert
+                || scratch
+                    .poly
+                    .iter()
+                    .any(|c| c.label == Label::Vertex(v as u32))
+            {
+                continue;
+            }
+            let inside = (0..rf.len()).all(|j| {
+                let p0 = rp.vertices[rf[j] as usize] + rshift;
+                let p1 = rp.vertices[rf[(j + 1) % rf.len()] as usize] + rshift;
+                let side = n.cross(&(p1 - p0));
+                side.dot(&(x - p0)) >= -1e-12 * side.norm() * r
+            });
+            if inside {
+                scratch.poly.push(Clip {
+                    x,
+                    label: Label::Vertex(v as u32),
+                    line: Line::Edge(0),
+                });
+            }
+        }
+        // the points within the alert distance, near-duplicates merged
+        let mut kept: [(V3, f64, u32); 16] = [(V3::zeros(), 0.0, 0); 16];
+        let mut nk = 0;
+        let merge = (1e-9 * r) * (1e-9 * r);
+        for c in &scratch.poly {
+            let s = n.dot(&c.x) - plane;
+            if s > alert
+                || kept[..nk]
+                    .iter()
+                    .any(|q| (q.0 - c.x).norm_squared() < merge)
+            {
+                continue;
+            }
+            if nk == kept.len() {
+                break;
+            }
+            let id = match c.label {
+                Label::Vertex(v) => v << 12,
+                Label::Cut(e, j) => (1 << 20) | (e << 12) | (j << 4),
+                Label::Corner(i, j) => (2 << 20) | (i << 12) | (j << 4),
+            };
+            kept[nk] = (c.x, s, (flag << 30) | ((k as u32) << 22) | id);
+            nk += 1;
+        }
+        if nk == 0 {
             return None;
         }
-    }
-    // the points within the alert distance, near-duplicates merged
-    let mut kept: [(V3, f64, u32); 16] = [(V3::zeros(), 0.0, 0); 16];
-    let mut nk = 0;
-    let merge = (1e-9 * r) * (1e-9 * r);
-    for c in &scratch.poly {
-        let s = n.dot(&c.x) - plane;
-        if s > alert
-            || kept[..nk]
-                .iter()
-                .any(|q| (q.0 - c.x).norm_squared() < merge)
-        {
-            continue;
+        let (pick, flat) = reduce(&kept[..nk], &n, FLAT * r);
+        let normal = if b_ref { -n } else { n };
+        for (slot, &i) in pick.iter().enumerate() {
+            let (x, s, feature) = kept[i];
+            m.points[slot] = ContactPoint {
+                point: xa + x - n * (0.5 * s),
+                normal,
+                gap: s,
+                feature,
+            };
         }
-        if nk == kept.len() {
-            break;
-        }
-        let id = match c.label {
-            Label::Vertex(v) => v << 12,
-            Label::Cut(e, j) => (1 << 20) | (e << 12) | (j << 4),
-            Label::Corner(i, j) => (2 << 20) | (i << 12) | (j << 4),
-        };
-        kept[nk] = (c.x, s, (flag << 30) | ((k as u32) << 22) | id);
-        nk += 1;
+        m.len = pick.len();
+        m.touch = Touch::of(flat);
+        Some(m)
     }
-    if nk == 0 {
-        return None;
-    }
-    let (pick, flat) = reduce(&kept[..nk], &n, FLAT * r);
-    let normal = if b_ref { -n } else { n };
-    for (slot, &i) in pick.iter().enumerate() {
-        let (x, s, feature) = kept[i];
-        m.points[slot] = ContactPoint {
-            point: xa + x - n * (0.5 * s),
-            normal,
-            gap: s,
-            feature,
-        };
-    }
-    m.len = pick.len();
-    m.touch = Touch::of(flat);
-    Some(m)
 }
 
 /// One Sutherland–Hodgman pass: the part of polygon `poly` on the inner side of the plane
@@ -504,18 +705,24 @@ mod tests {
 
     fn pair(sa: &Shape, qa: Quat, sb: &Shape, qb: Quat, d: V3, alert: f64) -> Option<Manifold> {
         let (pa, pb) = (placed(sa, 1.0, qa), placed(sb, 1.0, qb));
-        contact(
+        let mut out = Vec::new();
+        let z = V3::zeros();
+        let mut scratch = Scratch::default();
+        contact_guarded(
             sa,
             &pa,
-            &V3::zeros(),
+            &z,
             1.0,
             sb,
             &pb,
             d,
             1.0,
             alert,
-            &mut Scratch::default(),
-        )
+            0.0,
+            &mut scratch,
+            &mut out,
+        );
+        out.first().copied()
     }
 
     /// The half side of the cube of circumscribed radius 1.
@@ -713,42 +920,141 @@ mod tests {
         c.dist
     }
 
+    /// Six random hulls of 12 to 32 points on ellipsoids (the oracle tests' shapes).
+    fn six_shapes() -> Vec<Shape> {
+        (0..6)
+            .map(|k| Shape::random(12 + 4 * k, [1.0, 0.8 - 0.1 * k as f64, 0.6], k as u64).unwrap())
+            .collect()
+    }
+
+    /// How far along `dir` b's centre is when b just touches a (parry's gap 0, bisection).
+    fn touching(sa: &Shape, qa: &Quat, sb: &Shape, qb: &Quat, dir: &V3) -> f64 {
+        let (mut lo, mut hi) = (0.0, 2.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if parry_gap(sa, qa, sb, qb, dir * mid) < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        hi
+    }
+
+    /// A random vector of the cube [−1/2, 1/2]³.
+    fn centred(rng: &mut rand_pcg::Pcg64) -> V3 {
+        use rand::RngExt;
+        V3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        )
+    }
+
+    #[test]
+    fn the_guarded_axes_foresee_the_overlap_a_small_motion_makes() {
+        // random pairs near touch, then b turned by 0.02 rad and moved by 0.005 (radius 1):
+        // the overlap after the motion (parry's) deeper than every point's first-order
+        // prediction (with b's material velocity at the point) beyond the second-order
+        // tolerance is unforeseen; the guarded axes (twice the motion) foresee most of what
+        // the best axis alone does not
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let shapes = six_shapes();
+        let (turn, shift) = (0.02, 0.005);
+        let margin = 2.0 * (turn + shift);
+        let mut unforeseen = [0usize; 2];
+        let mut deeper = [0.0f64; 2];
+        let mut scratch = Scratch::default();
+        let mut out = Vec::new();
+        for _ in 0..1500 {
+            let (i, j) = (rng.random_range(0..6), rng.random_range(0..6));
+            let qa =
+                Quat::from_scaled_axis(centred(&mut rng).normalize() * 3.0 * rng.random::<f64>());
+            let qb =
+                Quat::from_scaled_axis(centred(&mut rng).normalize() * 3.0 * rng.random::<f64>());
+            let dir = centred(&mut rng).normalize();
+            let hi = touching(&shapes[i], &qa, &shapes[j], &qb, &dir);
+            let d = dir * (hi - 0.005 * rng.random::<f64>());
+            let (w, t) = (
+                centred(&mut rng).normalize() * turn,
+                centred(&mut rng).normalize() * shift,
+            );
+            let (qb2, d2) = (Quat::from_scaled_axis(w) * qb, d + t);
+            let after = parry_gap(&shapes[i], &qa, &shapes[j], &qb2, d2);
+            let (pa, pb) = (placed(&shapes[i], 1.0, qa), placed(&shapes[j], 1.0, qb));
+            for (k, m) in [0.0, margin].into_iter().enumerate() {
+                contact_guarded(
+                    &shapes[i],
+                    &pa,
+                    &V3::zeros(),
+                    1.0,
+                    &shapes[j],
+                    &pb,
+                    d,
+                    1.0,
+                    0.2,
+                    m,
+                    &mut scratch,
+                    &mut out,
+                );
+                let predicted = out
+                    .iter()
+                    .flat_map(|m| m.points().iter())
+                    .map(|p| p.gap + (t + w.cross(&(p.point - d))).dot(&p.normal))
+                    .fold(f64::INFINITY, f64::min);
+                let miss = predicted.min(0.0) - after;
+                if after < 0.0 && miss > turn * turn {
+                    unforeseen[k] += 1;
+                    deeper[k] = deeper[k].max(miss);
+                }
+            }
+        }
+        eprintln!(
+            "unforeseen overlaps: best axis {} (deepest {:.2e}), guarded {} (deepest {:.2e})",
+            unforeseen[0], deeper[0], unforeseen[1], deeper[1]
+        );
+        assert!(
+            unforeseen[0] >= 20,
+            "the test makes overlaps the best axis misses"
+        );
+        assert!(4 * unforeseen[1] < unforeseen[0], "{unforeseen:?}");
+        // cubes face to face: the face of b under the face of a is within any margin, and
+        // its corners are a's; they are not repeated
+        let c = Shape::cube();
+        let p = placed(&c, 1.0, id());
+        let d = V3::new(0.1, 0.0, 2.0 * h() - 1e-4);
+        contact_guarded(
+            &c,
+            &p,
+            &V3::zeros(),
+            1.0,
+            &c,
+            &p,
+            d,
+            1.0,
+            0.01,
+            0.5,
+            &mut scratch,
+            &mut out,
+        );
+        let n: usize = out.iter().map(|m| m.len).sum();
+        assert_eq!((out[0].len, n), (4, 4));
+    }
+
     #[test]
     fn random_pairs_agree_with_parrys_distance_and_overlap() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
-        let shapes: Vec<Shape> = (0..6)
-            .map(|k| Shape::random(12 + 4 * k, [1.0, 0.8 - 0.1 * k as f64, 0.6], k as u64).unwrap())
-            .collect();
-        let rq = |rng: &mut rand_pcg::Pcg64| {
-            let v = V3::new(
-                rng.random::<f64>() - 0.5,
-                rng.random::<f64>() - 0.5,
-                rng.random::<f64>() - 0.5,
-            );
-            Quat::from_scaled_axis(v * 6.0)
-        };
+        let shapes = six_shapes();
+        let rq = |rng: &mut rand_pcg::Pcg64| Quat::from_scaled_axis(centred(rng) * 6.0);
         let (mut n_over, mut n_apart, mut n_exact) = (0, 0, 0);
         for _ in 0..400 {
             let (i, j) = (rng.random_range(0..6), rng.random_range(0..6));
             let (qa, qb) = (rq(&mut rng), rq(&mut rng));
-            let dir = V3::new(
-                rng.random::<f64>() - 0.5,
-                rng.random::<f64>() - 0.5,
-                rng.random::<f64>() - 0.5,
-            )
-            .normalize();
+            let dir = centred(&mut rng).normalize();
             // bring b along dir until parry says it touches within ±0.01
-            let mut lo = 0.0;
-            let mut hi = 2.0;
-            for _ in 0..60 {
-                let mid = 0.5 * (lo + hi);
-                if parry_gap(&shapes[i], &qa, &shapes[j], &qb, dir * mid) < 0.0 {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
+            let hi = touching(&shapes[i], &qa, &shapes[j], &qb, &dir);
             let t = hi + (rng.random::<f64>() - 0.5) * 0.02;
             let d = dir * t;
             let want = parry_gap(&shapes[i], &qa, &shapes[j], &qb, d);
