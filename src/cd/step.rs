@@ -1456,6 +1456,65 @@ mod tests {
     }
 
     #[test]
+    fn very_flat_and_very_elongated_polyhedra_fall_and_come_to_rest_on_the_floor() {
+        // the flattest and the most elongated random hulls the input allows (a semi-axis
+        // 0.05 of the largest), dropped tilted from 1e-5 m: every step converges with
+        // admissible, finite forces, overlaps within the bound, and at rest the floor
+        // carries the weight
+        let r = 1e-3;
+        for (axes, seed) in [([1.0, 1.0, 0.05], 3), ([1.0, 0.05, 0.05], 4)] {
+            let s = Shape::random(20, axes, seed).unwrap();
+            let q = crate::particles::Quat::from_axis_angle(&V3::x_axis(), 0.4)
+                * crate::particles::Quat::from_axis_angle(&V3::y_axis(), 0.3);
+            let low = s
+                .vertices
+                .iter()
+                .map(|v| (q * v).z * r)
+                .fold(f64::INFINITY, f64::min);
+            let x0 = V3::new(5e-3, 5e-3, -low + 1e-5);
+            let mut cd = polyhedra(s, r, &[x0], &[q], walled([1e-2, 1e-2, 1e-2]));
+            let weight = cd.p.mass[0] * 9.81;
+            let mut worst = 0.0f64;
+            for _ in 0..3000 {
+                let rep = cd.step(&crate::domain::Serial).unwrap();
+                assert!(rep.solve.converged, "{axes:?}: {rep:?}");
+                worst = worst.max(rep.max_overlap);
+                admissible(&cd);
+            }
+            assert!(worst < 1e-3 * r, "{axes:?}: overlap {worst}");
+            assert!(
+                cd.p.v[0].norm() < 1e-5 && cd.p.w[0].norm() < 1e-2,
+                "{axes:?}: {} {}",
+                cd.p.v[0],
+                cd.p.w[0]
+            );
+            let floor = floor_force(&cd);
+            assert!(
+                (floor - weight).abs() < 1e-3 * weight,
+                "{axes:?}: {floor} vs {weight}"
+            );
+            // down on the floor, on at least three loaded points (a stable rest)
+            let (qn, xn) = (cd.p.orientation[0], cd.p.x[0]);
+            let shape = &cd.shapes().unwrap()[0];
+            let low = shape
+                .vertices
+                .iter()
+                .map(|v| xn.z + (qn * v).z * r)
+                .fold(f64::INFINITY, f64::min);
+            assert!(low.abs() < 1e-3 * r, "{axes:?}: lowest vertex at {low}");
+            let loaded = cd
+                .contacts
+                .iter()
+                .filter(|(k, _, r)| {
+                    k.1 == crate::domain::wall_id(4) && r[0] > 1e-3 * weight * cd.params.dt
+                })
+                .count();
+            assert!(loaded >= 3, "{axes:?}: {loaded} loaded points");
+            assert!((xn - x0).norm() > 1e-5, "{axes:?}: it fell");
+        }
+    }
+
+    #[test]
     fn a_regular_stacked_lattice_converges_with_admissible_forces() {
         // 3 × 3 × 3 equal spheres stacked on a square lattice, touching each other and the
         // walls: redundant constraints, non-unique forces
