@@ -148,6 +148,10 @@ pub struct Scratch {
     /// The edge pairs of the last pair that make a face of the Minkowski difference: the
     /// two edges, the separation, the axis.
     sep_edges: Vec<(usize, usize, f64, V3)>,
+    /// The reference face's side planes (a point, the inward normal, the tolerance).
+    sides: Vec<(V3, V3, f64)>,
+    /// The axes guarded besides the best one.
+    guards: Vec<Axis>,
 }
 
 /// What a clipped point is (see the module's text on features).
@@ -237,7 +241,8 @@ pub fn contact_guarded(
         return;
     }
     let floor = best.sep() - margin;
-    let mut others: Vec<Axis> = Vec::new();
+    let mut others = std::mem::take(&mut scratch.guards);
+    others.clear();
     for (k, &v) in scratch.sep_a.iter().enumerate() {
         if v >= floor {
             others.push(Axis::FaceA(k, v));
@@ -258,7 +263,7 @@ pub fn contact_guarded(
     others.retain(|a| !a.same(&best));
     others.sort_by(|a, b| b.sep().total_cmp(&a.sep()));
     let near = DUPLICATE * pair.r;
-    for axis in others.into_iter().take(MAX_GUARDS) {
+    for &axis in others.iter().take(MAX_GUARDS) {
         let Some(mut m) = pair.manifold(axis, alert, scratch) else {
             continue;
         };
@@ -282,6 +287,7 @@ pub fn contact_guarded(
             out.push(m);
         }
     }
+    scratch.guards = others;
 }
 
 /// The most axes besides the best one that [`contact_guarded`] constrains.
@@ -501,11 +507,16 @@ impl Pair<'_> {
         }
         let rf = rs.face(k);
         let rfe = rs.face_edge_ids(k);
+        // the reference face's side planes: a point, the inward normal (for a
+        // counter-clockwise face), the tolerance
+        scratch.sides.clear();
         for j in 0..rf.len() {
             let p0 = rp.vertices[rf[j] as usize] + rshift;
             let p1 = rp.vertices[rf[(j + 1) % rf.len()] as usize] + rshift;
-            let side = n.cross(&(p1 - p0)); // inward, for a counter-clockwise face
-            let eps = 1e-12 * side.norm() * r;
+            let side = n.cross(&(p1 - p0));
+            scratch.sides.push((p0, side, 1e-12 * side.norm() * r));
+        }
+        for (j, &(p0, side, eps)) in scratch.sides.iter().enumerate() {
             clip(&scratch.poly, &mut scratch.next, &side, &p0, eps, rfe[j]);
             std::mem::swap(&mut scratch.poly, &mut scratch.next);
             if scratch.poly.is_empty() {
@@ -526,12 +537,10 @@ impl Pair<'_> {
             {
                 continue;
             }
-            let inside = (0..rf.len()).all(|j| {
-                let p0 = rp.vertices[rf[j] as usize] + rshift;
-                let p1 = rp.vertices[rf[(j + 1) % rf.len()] as usize] + rshift;
-                let side = n.cross(&(p1 - p0));
-                side.dot(&(x - p0)) >= -1e-12 * side.norm() * r
-            });
+            let inside = scratch
+                .sides
+                .iter()
+                .all(|(p0, side, eps)| side.dot(&(x - p0)) >= -eps);
             if inside {
                 scratch.poly.push(Clip {
                     x,
