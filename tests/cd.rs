@@ -139,20 +139,46 @@ fn quick_s1_swept_in_slabs_is_the_same_bits_on_one_and_two_threads() {
 
 /// A 3 × 3 × 3 stacked lattice of equal spheres touching each other and the side walls,
 /// resting on the floor under gravity, as a CSV packing with its run input.
-fn lattice(dir: &std::path::Path) -> std::path::PathBuf {
-    let r = 1e-3;
+/// A 3 × 3 × 3 lattice of particles of radius `radius` and density 2600, `side` apart,
+/// the first at `side / 2` from the origin on each axis, ids 1..27 x fastest, into `path`.
+fn lattice_csv(path: &std::path::Path, radius: f64, side: f64) {
     let mut csv = String::from("id,radius,density,x,y,z\n");
     let mut id = 1;
+    let c = |i: usize| side / 2.0 + side * i as f64;
     for z in 0..3 {
         for y in 0..3 {
             for x in 0..3 {
-                let c = |i: usize| r + 2.0 * r * i as f64;
-                csv.push_str(&format!("{id},{r},2600.0,{},{},{}\n", c(x), c(y), c(z)));
+                csv.push_str(&format!(
+                    "{id},{radius},2600.0,{},{},{}\n",
+                    c(x),
+                    c(y),
+                    c(z)
+                ));
                 id += 1;
             }
         }
     }
-    std::fs::write(dir.join("lattice.csv"), csv).unwrap();
+    std::fs::write(path, csv).unwrap();
+}
+
+/// Every particle of a [`lattice_csv`] lattice still within `tol` (m) of its place.
+fn in_place(st: &h5::State, side: f64, tol: f64, ranks: usize) {
+    for k in 0..27 {
+        let id = st.particles.id[k] as usize - 1;
+        let c = [id % 3, (id / 3) % 3, id / 9].map(|i| side / 2.0 + side * i as f64);
+        for a in 0..3 {
+            assert!(
+                (st.particles.position[k][a] - c[a]).abs() < tol,
+                "{ranks} ranks: particle {} moved to {:?}",
+                id + 1,
+                st.particles.position[k]
+            );
+        }
+    }
+}
+
+fn lattice(dir: &std::path::Path) -> std::path::PathBuf {
+    lattice_csv(&dir.join("lattice.csv"), 1e-3, 2e-3);
     write_input(
         dir,
         "lattice.in",
@@ -204,18 +230,7 @@ fn a_lattice_on_domain_boundaries_and_corners_carries_its_weight_on_1_2_and_4_ra
         let st = h5::read_state(&out.join("final.h5")).unwrap();
         assert_eq!(st.particles.id.len(), 27);
         // nothing moved, nothing overlaps
-        for k in 0..27 {
-            let id = st.particles.id[k] as usize - 1;
-            let c = [id % 3, (id / 3) % 3, id / 9].map(|i| r + 2.0 * r * i as f64);
-            for a in 0..3 {
-                assert!(
-                    (st.particles.position[k][a] - c[a]).abs() < 1e-12,
-                    "{ranks} ranks: particle {} moved to {:?}",
-                    id + 1,
-                    st.particles.position[k]
-                );
-            }
-        }
+        in_place(&st, 2.0 * r, 1e-12, ranks);
         // each vertical contact carries the spheres above it: a floor contact 3 m g, the
         // one above 2 m g, the top one m g; horizontal contacts carry nothing
         let c = &st.contacts;
@@ -426,18 +441,7 @@ fn a_lattice_of_cubes_on_a_domain_boundary_carries_its_weight_on_1_and_2_ranks()
     let dir = tempfile::tempdir().unwrap();
     let a = 2e-3; // side
     let r = a * 3f64.sqrt() / 2.0; // circumscribed radius
-    let mut csv = String::from("id,radius,density,x,y,z\n");
-    let mut id = 1;
-    for z in 0..3 {
-        for y in 0..3 {
-            for x in 0..3 {
-                let c = |i: usize| a / 2.0 + a * i as f64;
-                csv.push_str(&format!("{id},{r},2600.0,{},{},{}\n", c(x), c(y), c(z)));
-                id += 1;
-            }
-        }
-    }
-    std::fs::write(dir.path().join("cubes.csv"), csv).unwrap();
+    lattice_csv(&dir.path().join("cubes.csv"), r, a);
     let input = write_input(
         dir.path(),
         "cubes.in",
@@ -485,18 +489,7 @@ log_every = 5
         );
         let st = h5::read_state(&out.join("final.h5")).unwrap();
         assert_eq!(st.particles.id.len(), 27);
-        for k in 0..27 {
-            let id = st.particles.id[k] as usize - 1;
-            let c = [id % 3, (id / 3) % 3, id / 9].map(|i| a / 2.0 + a * i as f64);
-            for x in 0..3 {
-                assert!(
-                    (st.particles.position[k][x] - c[x]).abs() < 1e-6 * a,
-                    "{ranks} ranks: cube {} moved to {:?}",
-                    id + 1,
-                    st.particles.position[k]
-                );
-            }
-        }
+        in_place(&st, a, 1e-6 * a, ranks);
         // the pairs across each horizontal cut carry the layers above it (the sum over their
         // points): the floor 27 m g, the next cut 18 m g, the top one 9 m g; how a load is
         // shared between a face pair's 4 points, and lateral forces between the side faces
