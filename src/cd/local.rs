@@ -99,19 +99,29 @@ pub fn solve_full(q: [f64; 3], w: &Full, mu: f64, guess: [f64; 3]) -> [f64; 3] {
     }
     // sliding: start from the direction the current impulse opposes, else the sticking one's
     let gt = (guess[1] * guess[1] + guess[2] * guess[2]).sqrt();
-    let phi0 = if gt > 0.0 && guess[0] > 0.0 {
-        (-guess[2]).atan2(-guess[1])
+    let start = if gt > 0.0 && guess[0] > 0.0 {
+        [-guess[1] / gt, -guess[2] / gt]
     } else {
-        (-r[2]).atan2(-r[1])
+        let st = (r[1] * r[1] + r[2] * r[2]).sqrt();
+        if st > 0.0 {
+            [-r[1] / st, -r[2] / st]
+        } else {
+            [1.0, 0.0]
+        }
     };
-    slide(q, &w.w, mu, phi0).unwrap_or_else(|| project(r, mu))
+    slide(q, &w.w, mu, start).unwrap_or_else(|| project(r, mu))
 }
 
-/// The sliding solution at angle φ: `(f, g, ρ, f')`, f the part of u_t across s, g along it,
-/// or None where the normal impulse would not be positive.
+/// The sliding solution in the direction `s = (c, s)` (unit): `(f, g, ρ, f')`, f the part
+/// of u_t across s, g along it, f' the derivative of f with s's angle, or None where the
+/// normal impulse would not be positive.
 #[inline]
-fn sliding_at(q: [f64; 3], w: &[[f64; 3]; 3], mu: f64, phi: f64) -> Option<(f64, f64, f64, f64)> {
-    let (s, c) = phi.sin_cos();
+fn sliding_at(
+    q: [f64; 3],
+    w: &[[f64; 3]; 3],
+    mu: f64,
+    [c, s]: [f64; 2],
+) -> Option<(f64, f64, f64, f64)> {
     let d = [1.0, -mu * c, -mu * s];
     let dd = [0.0, mu * s, -mu * c];
     let a = w[0][0] * d[0] + w[0][1] * d[1] + w[0][2] * d[2];
@@ -131,23 +141,27 @@ fn sliding_at(q: [f64; 3], w: &[[f64; 3]; 3], mu: f64, phi: f64) -> Option<(f64,
     Some((f, g, rho, df))
 }
 
-/// The sliding root nearest `phi0` (Newton, then a scan with bisection), as the impulse.
-fn slide(q: [f64; 3], w: &[[f64; 3]; 3], mu: f64, phi0: f64) -> Option<[f64; 3]> {
+/// The sliding root nearest the unit direction `start` (Newton, then a scan with
+/// bisection), as the impulse.
+///
+/// Newton turns the direction without trigonometry: the step δ = f / f' (at most 0.5) moves
+/// `s` along its tangent, `s ← (s − δ s⊥) / |s − δ s⊥|`, a turn by atan δ rather than δ,
+/// which is Newton's step to third order: still quadratic, and the root is the same (f = 0
+/// does not depend on the path). Measured on quick S3: the sine, cosine and arctangent of the
+/// angle form were 15 % of the run.
+fn slide(q: [f64; 3], w: &[[f64; 3]; 3], mu: f64, start: [f64; 2]) -> Option<[f64; 3]> {
     let scale = q[1].abs() + q[2].abs() + q[0].abs();
     let tol = 1e-14 * scale;
-    let impulse = |phi: f64, rho: f64| {
-        let (s, c) = phi.sin_cos();
-        [rho, -mu * rho * c, -mu * rho * s]
-    };
+    let impulse = |[c, s]: [f64; 2], rho: f64| [rho, -mu * rho * c, -mu * rho * s];
     // Newton
-    let mut phi = phi0;
+    let mut dir = start;
     for _ in 0..12 {
-        let Some((f, g, rho, df)) = sliding_at(q, w, mu, phi) else {
+        let Some((f, g, rho, df)) = sliding_at(q, w, mu, dir) else {
             break;
         };
         if f.abs() <= tol {
             if g >= -tol {
-                return Some(impulse(phi, rho));
+                return Some(impulse(dir, rho));
             }
             break;
         }
@@ -155,13 +169,23 @@ fn slide(q: [f64; 3], w: &[[f64; 3]; 3], mu: f64, phi0: f64) -> Option<[f64; 3]>
             break;
         }
         let step = (f / df).clamp(-0.5, 0.5);
-        phi -= step;
+        let (c, s) = (dir[0] + step * dir[1], dir[1] - step * dir[0]);
+        let l = (c * c + s * s).sqrt();
+        dir = [c / l, s / l];
     }
-    // a scan of the circle from phi0, the first valid bracket either way; a fine one when
-    // the coarse one misses (a narrow range of valid directions, under strong coupling)
+    // a scan of the circle from the start, the first valid bracket either way; a fine one
+    // when the coarse one misses (a narrow range of valid directions, under strong coupling)
+    let phi0 = start[1].atan2(start[0]);
     scan(q, w, mu, phi0, 24, tol)
         .or_else(|| scan(q, w, mu, phi0, 720, tol))
-        .map(|(phi, rho)| impulse(phi, rho))
+        .map(|(phi, rho)| impulse(unit(phi), rho))
+}
+
+/// The unit direction at angle φ.
+#[inline]
+fn unit(phi: f64) -> [f64; 2] {
+    let (s, c) = phi.sin_cos();
+    [c, s]
 }
 
 /// The root of the sliding condition in the first bracket of `n` around the circle from
@@ -175,7 +199,7 @@ fn scan(
     tol: f64,
 ) -> Option<(f64, f64)> {
     let at = |k: usize| phi0 + std::f64::consts::TAU * k as f64 / n as f64;
-    let f_at = |k: usize| sliding_at(q, w, mu, at(k)).map(|x| x.0);
+    let f_at = |k: usize| sliding_at(q, w, mu, unit(at(k))).map(|x| x.0);
     for j in 0..n {
         // intervals k, k + 1 in the order 0, n − 1, 1, n − 2, ...
         let k = if j % 2 == 0 { j / 2 } else { n - 1 - j / 2 };
@@ -191,7 +215,7 @@ fn scan(
             if mid <= lo || mid >= hi {
                 break;
             }
-            let Some((fm, ..)) = sliding_at(q, w, mu, mid) else {
+            let Some((fm, ..)) = sliding_at(q, w, mu, unit(mid)) else {
                 break;
             };
             if (fm <= 0.0) == (flo <= 0.0) {
@@ -202,7 +226,7 @@ fn scan(
             }
         }
         let phi = 0.5 * (lo + hi);
-        if let Some((_, g, rho, _)) = sliding_at(q, w, mu, phi) {
+        if let Some((_, g, rho, _)) = sliding_at(q, w, mu, unit(phi)) {
             if g >= -tol {
                 return Some((phi, rho));
             }

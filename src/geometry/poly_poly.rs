@@ -99,6 +99,23 @@ pub struct Placed {
     pub normals: Vec<V3>,
     /// `normals[k] · x` for the points x of face k (from the centre), m.
     pub offsets: Vec<f64>,
+    /// Each edge's arc on the Gauss map, from the normal of its first face to that of its
+    /// second (see [`Placed::reaches`]).
+    arcs: Vec<Arc>,
+    /// The smallest face offset (at least 0): the radius of the ball about the centre
+    /// inside the body, m.
+    inscribed: f64,
+}
+
+/// An edge's arc on the Gauss map, from `n1` to `n2` (its faces' normals): the unit normal
+/// `w` of the arc's plane and the inward normals `c1`, `c2` of the wedge's sides.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Arc {
+    n1: V3,
+    n2: V3,
+    w: V3,
+    c1: V3,
+    c2: V3,
 }
 
 impl Placed {
@@ -120,6 +137,47 @@ impl Placed {
         self.offsets.clear();
         self.offsets
             .extend(shape.offsets.iter().map(|o| o * radius));
+        self.inscribed = self
+            .offsets
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
+            .max(0.0);
+        self.arcs.clear();
+        for e in &shape.edges {
+            let (n1, n2) = (
+                self.normals[e.faces[0] as usize],
+                self.normals[e.faces[1] as usize],
+            );
+            let w = n1.cross(&n2);
+            self.arcs.push(Arc {
+                n1,
+                n2,
+                w: w.try_normalize(0.0).unwrap_or_else(V3::zeros),
+                c1: w.cross(&n1),
+                c2: n2.cross(&w),
+            });
+        }
+    }
+
+    /// Whether edge `k`'s arc on the Gauss map (the shorter one between its faces' normals,
+    /// less than half a turn) comes into the cone `n · t ≥ cone` around unit `t`: the arc's
+    /// largest `n · t` is at an end, or, when t's projection on the arc's plane falls
+    /// between the ends, that projection's length. An axis within 1e-9 of the cone's edge
+    /// counts as in it.
+    #[inline]
+    fn reaches(&self, k: usize, t: &V3, cone: f64) -> bool {
+        let a = &self.arcs[k];
+        let cone = cone - 1e-9;
+        if a.n1.dot(t) >= cone || a.n2.dot(t) >= cone {
+            return true;
+        }
+        if cone <= 0.0 {
+            // the ends are below a cone wider than a hemisphere: only the top can be in it
+            return t.dot(&a.c1) >= 0.0 && t.dot(&a.c2) >= 0.0;
+        }
+        let across = a.w.dot(t);
+        t.dot(&a.c1) >= 0.0 && t.dot(&a.c2) >= 0.0 && 1.0 - across * across >= cone * cone
     }
 
     /// The vertex furthest along `-n` (the first of equals) and its extent `n · x`.
@@ -152,6 +210,10 @@ pub struct Scratch {
     sides: Vec<(V3, V3, f64)>,
     /// The axes guarded besides the best one.
     guards: Vec<Axis>,
+    /// The edges of a and of b whose Gauss arc reaches the cone of the axes that can beat
+    /// the best face (`Pair::axes`).
+    live_a: Vec<usize>,
+    live_b: Vec<usize>,
 }
 
 /// What a clipped point is (see the module's text on features).
@@ -227,7 +289,7 @@ pub fn contact_guarded(
         d,
         r: ra.min(rb),
     };
-    let Some(best) = pair.axes(alert, scratch) else {
+    let Some(best) = pair.axes(alert, margin.max(0.0), scratch) else {
         return;
     };
     let Some(m) = pair.manifold(best, alert, scratch) else {
@@ -343,8 +405,21 @@ struct Pair<'a> {
 
 impl Pair<'_> {
     /// The separating-axis test: the best axis (None: apart by more than `alert` along
-    /// some axis); the separations along every axis stay in `scratch`.
-    fn axes(&self, alert: f64, scratch: &mut Scratch) -> Option<Axis> {
+    /// some axis); the separations along the face normals and along the edge pairs that
+    /// can come within `margin` of the best face stay in `scratch`.
+    ///
+    /// **Which edge pairs are tried.** Along any unit axis n from a to b the separation is
+    /// `n · d − h_a(n) − h_b(−n)`, the h the bodies' support functions about their
+    /// centres, each at least the body's inscribed radius ρ (its smallest face offset: the
+    /// centre of mass is inside). An edge pair's axis lies on both edges' arcs of the Gauss
+    /// map (on a's, and its opposite on b's), so it can only reach `s_face − margin` (what
+    /// an edge pair needs to be the best axis or a guard) if it lies in the cone
+    /// `n · d̂ ≥ (s_face − margin + ρ_a + ρ_b) / |d|`: an edge of a whose arc stays out of
+    /// that cone around d̂, or of b out of the cone around −d̂, is in no such pair. The
+    /// cut keeps every pair that can matter (the same axis, points and bits). On the
+    /// random pairs of the tests (from 0.05 r apart to 0.01 r overlapping) 0.29 of the
+    /// edges are left, so the loop over the edge pairs is about 12 times shorter.
+    fn axes(&self, alert: f64, margin: f64, scratch: &mut Scratch) -> Option<Axis> {
         let (sa, pa, sb, pb, d) = (self.sa, self.pa, self.sb, self.pb, self.d);
         // faces of a: b's lowest extent along each normal over the face's plane
         let mut face_a = (0usize, f64::NEG_INFINITY);
@@ -375,19 +450,33 @@ impl Pair<'_> {
                 face_b = (k, s);
             }
         }
-        // edge pairs making a face of the Minkowski difference
+        // edge pairs making a face of the Minkowski difference, among the edges whose arcs
+        // reach the cone of the axes that can come within `margin` of the best face
+        let s_face = face_a.1.max(face_b.1);
+        let dist = d.norm();
+        let cone = (s_face - margin + pa.inscribed + pb.inscribed) / dist;
+        let all = !(dist > 0.0) || cone <= -1.0;
+        let (dir, back) = (d / dist, -d / dist);
+        scratch.live_a.clear();
+        for ia in 0..sa.edges.len() {
+            if all || pa.reaches(ia, &dir, cone) {
+                scratch.live_a.push(ia);
+            }
+        }
+        scratch.live_b.clear();
         scratch.edges_b.clear();
-        for e in &sb.edges {
-            let (m1, m2) = (
-                pb.normals[e.faces[0] as usize],
-                pb.normals[e.faces[1] as usize],
-            );
-            let u = pb.vertices[e.b as usize] - pb.vertices[e.a as usize];
-            scratch.edges_b.push((u, m2.cross(&m1)));
+        for (ib, e) in sb.edges.iter().enumerate() {
+            if all || pb.reaches(ib, &back, cone) {
+                let (m1, m2) = (pb.arcs[ib].n1, pb.arcs[ib].n2);
+                scratch.live_b.push(ib);
+                let u = pb.vertices[e.b as usize] - pb.vertices[e.a as usize];
+                scratch.edges_b.push((u, m2.cross(&m1)));
+            }
         }
         scratch.sep_edges.clear();
         let mut edge = (0usize, 0usize, f64::NEG_INFINITY, V3::zeros());
-        for (ia, e) in sa.edges.iter().enumerate() {
+        for &ia in &scratch.live_a {
+            let e = &sa.edges[ia];
             let (n1, n2) = (
                 pa.normals[e.faces[0] as usize],
                 pa.normals[e.faces[1] as usize],
@@ -395,8 +484,9 @@ impl Pair<'_> {
             let bxa = n2.cross(&n1);
             let ua = pa.vertices[e.b as usize] - pa.vertices[e.a as usize];
             let pa0 = pa.vertices[e.a as usize];
-            for (ib, f) in sb.edges.iter().enumerate() {
-                let (ub, dxc) = scratch.edges_b[ib];
+            for (jb, &ib) in scratch.live_b.iter().enumerate() {
+                let f = &sb.edges[ib];
+                let (ub, dxc) = scratch.edges_b[jb];
                 let (m1, m2) = (
                     pb.normals[f.faces[0] as usize],
                     pb.normals[f.faces[1] as usize],
@@ -432,7 +522,6 @@ impl Pair<'_> {
             }
         }
         let r = self.r;
-        let s_face = face_a.1.max(face_b.1);
         Some(if edge.2 > s_face + EDGE_TOLERANCE * r {
             Axis::Edge(edge.0, edge.1, edge.2, edge.3)
         } else if face_b.1 > face_a.1 + FACE_TOLERANCE * r {
@@ -950,6 +1039,22 @@ mod tests {
         hi
     }
 
+    /// Two of `shapes` at random, turned at random, and a random direction with how far
+    /// along it b's centre is when they touch: `(i, j, qa, qb, dir, that distance)`.
+    fn near_touch(
+        rng: &mut rand_pcg::Pcg64,
+        shapes: &[Shape],
+    ) -> (usize, usize, Quat, Quat, V3, f64) {
+        use rand::RngExt;
+        let n = shapes.len();
+        let (i, j) = (rng.random_range(0..n), rng.random_range(0..n));
+        let qa = Quat::from_scaled_axis(centred(rng).normalize() * 3.0 * rng.random::<f64>());
+        let qb = Quat::from_scaled_axis(centred(rng).normalize() * 3.0 * rng.random::<f64>());
+        let dir = centred(rng).normalize();
+        let hi = touching(&shapes[i], &qa, &shapes[j], &qb, &dir);
+        (i, j, qa, qb, dir, hi)
+    }
+
     /// A random vector of the cube [−1/2, 1/2]³.
     fn centred(rng: &mut rand_pcg::Pcg64) -> V3 {
         use rand::RngExt;
@@ -958,6 +1063,66 @@ mod tests {
             rng.random::<f64>() - 0.5,
             rng.random::<f64>() - 0.5,
         )
+    }
+
+    #[test]
+    fn the_cone_cut_keeps_every_edge_pair_that_can_matter() {
+        // random pairs from apart by 0.05 to overlapping by 0.01 (radius 1), with margins
+        // from 0 to 0.1: the cut search gives the same best axis and the same edge pairs
+        // within the margin of the best face as the search over all edge pairs (a margin
+        // so large that the cone is the whole sphere), and it leaves few of the edges
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        let shapes = six_shapes();
+        let (mut cut, mut all) = (Scratch::default(), Scratch::default());
+        let (mut live, mut edges) = (0usize, 0usize);
+        let mut edge_best = 0;
+        for _ in 0..1500 {
+            let (i, j, qa, qb, dir, hi) = near_touch(&mut rng, &shapes);
+            let d = dir * (hi + 0.05 - 0.06 * rng.random::<f64>());
+            let margin = 0.1 * rng.random::<f64>();
+            let (pa, pb) = (placed(&shapes[i], 1.0, qa), placed(&shapes[j], 1.0, qb));
+            let pair = Pair {
+                sa: &shapes[i],
+                pa: &pa,
+                xa: &V3::zeros(),
+                sb: &shapes[j],
+                pb: &pb,
+                d,
+                r: 1.0,
+            };
+            let alert = 0.1;
+            let best = pair.axes(alert, margin, &mut cut);
+            let whole = pair.axes(alert, 1e9, &mut all);
+            assert_eq!(best, whole);
+            let Some(best) = best else { continue };
+            if matches!(best, Axis::Edge(..)) {
+                edge_best += 1;
+            }
+            let floor = cut
+                .sep_a
+                .iter()
+                .chain(&cut.sep_b)
+                .fold(f64::MIN, |m, &v| m.max(v))
+                - margin;
+            let within = |s: &Scratch| -> Vec<(usize, usize, u64)> {
+                s.sep_edges
+                    .iter()
+                    .filter(|e| e.2 >= floor)
+                    .map(|e| (e.0, e.1, e.2.to_bits()))
+                    .collect()
+            };
+            assert_eq!(within(&cut), within(&all));
+            live += cut.live_a.len() + cut.live_b.len();
+            edges += shapes[i].edges.len() + shapes[j].edges.len();
+        }
+        assert!(
+            edge_best > 50,
+            "{edge_best} pairs with an edge pair as the best axis"
+        );
+        // measured: 0.29 of the edges are left
+        let share = live as f64 / edges as f64;
+        assert!(share < 0.5, "{share} of the edges left by the cut");
     }
 
     #[test]
@@ -977,13 +1142,7 @@ mod tests {
         let mut scratch = Scratch::default();
         let mut out = Vec::new();
         for _ in 0..1500 {
-            let (i, j) = (rng.random_range(0..6), rng.random_range(0..6));
-            let qa =
-                Quat::from_scaled_axis(centred(&mut rng).normalize() * 3.0 * rng.random::<f64>());
-            let qb =
-                Quat::from_scaled_axis(centred(&mut rng).normalize() * 3.0 * rng.random::<f64>());
-            let dir = centred(&mut rng).normalize();
-            let hi = touching(&shapes[i], &qa, &shapes[j], &qb, &dir);
+            let (i, j, qa, qb, dir, hi) = near_touch(&mut rng, &shapes);
             let d = dir * (hi - 0.005 * rng.random::<f64>());
             let (w, t) = (
                 centred(&mut rng).normalize() * turn,
