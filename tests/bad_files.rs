@@ -46,10 +46,10 @@ fn state(n: usize, m: usize) -> State {
             angular_velocity: vec![[0.0; 3]; n],
             stress: vec![[1.0; 9]; n],
             pressure: vec![1.0; n],
-            liquid: Vec::new(),
+            ..Default::default()
         },
         contacts: ContactRows::default(),
-        particle_rank: Vec::new(),
+        ..Default::default()
     };
     let c = &mut s.contacts;
     for k in 0..m {
@@ -84,6 +84,17 @@ fn wet_state() -> State {
     s.particles.liquid = vec![1e-12; 5];
     s.contacts.volume = vec![2e-12; 3];
     s.contacts.bonded = vec![1, 0, 1];
+    s
+}
+
+/// A small polyhedra state: the dry one with a tetrahedron and a cube as its shapes.
+fn poly_state() -> State {
+    use granmpi::geometry::polyhedron::Shape;
+    let mut s = state(5, 3);
+    s.shapes = Some(h5::ShapeTable::of(&[Shape::tetrahedron(), Shape::cube()]));
+    s.particles.orientation = vec![[0.6, 0.0, 0.8, 0.0]; 5];
+    s.particles.shape = vec![0, 1, 1, 0, 1];
+    s.contacts.touch = vec![1, 2, 3];
     s
 }
 
@@ -139,12 +150,17 @@ fn replace<T: hdf5::H5Type>(file: &hdf5::File, group: &str, name: &str, shape: &
 fn a_written_state_reads_back_with_its_schema_version() {
     no_file_locks();
     let dir = tempfile::tempdir().unwrap();
-    for (name, s) in [("dry.h5", state(5, 3)), ("wet.h5", wet_state())] {
+    for (name, s) in [
+        ("dry.h5", state(5, 3)),
+        ("wet.h5", wet_state()),
+        ("poly.h5", poly_state()),
+    ] {
         let p = write(dir.path(), name, &s);
         let r = h5::read_state(&p).unwrap();
         assert_eq!(r.meta, s.meta);
         assert_eq!(r.particles, s.particles);
         assert_eq!(r.contacts, s.contacts);
+        assert_eq!(r.shapes, s.shapes);
         let f = hdf5::File::open(&p).unwrap();
         let v: u32 = f.attr("schema_version").unwrap().read_scalar().unwrap();
         assert_eq!(v, h5::SCHEMA_VERSION);
@@ -394,6 +410,55 @@ fn a_missing_dataset_or_attribute_is_named() {
     let p = write(dir.path(), "nokappa.h5", &wet_state());
     edit(&p, |f| f.delete_attr("kappa").unwrap());
     refused(&p, &["attribute kappa"]);
+    for d in h5::POLYHEDRA_DATASETS {
+        let p = write(dir.path(), "nopoly.h5", &poly_state());
+        let (group, leaf) = d.rsplit_once('/').unwrap();
+        edit(&p, |f| f.group(group).unwrap().unlink(leaf).unwrap());
+        refused(
+            &p,
+            &[
+                &format!("dataset /{d} is missing"),
+                "polyhedra scene: polyhedra = 1",
+            ],
+        );
+    }
+    let p = write(dir.path(), "noshapes.h5", &poly_state());
+    edit(&p, |f| f.unlink("shapes").unwrap());
+    refused(&p, &["group /shapes is missing", "polyhedra = 1"]);
+    // the shape table's sizes and runs must agree (the edits with their checksums, so that
+    // the content is what is refused)
+    let rewrite = |name: &str, f: &dyn Fn(&mut Vec<u64>)| {
+        let p = write(dir.path(), name, &poly_state());
+        edit(&p, |file| {
+            let d = file.dataset(name_of(name)).unwrap();
+            let mut v: Vec<u64> = d.read_raw().unwrap();
+            f(&mut v);
+            d.write_raw(&v).unwrap();
+            let sum = h5::rows_checksum(&v, 1, 0);
+            d.attr(h5::CHECKSUM).unwrap().write_scalar(&sum).unwrap();
+        });
+        p
+    };
+    fn name_of(file: &str) -> &'static str {
+        if file.starts_with("size") {
+            "shapes/faces/size"
+        } else {
+            "shapes/vertices/shape"
+        }
+    }
+    let p = rewrite("sizes.h5", &|v| v[0] += 1);
+    refused(
+        &p,
+        &[
+            "dataset /shapes/faces/size adds up to 37 vertices",
+            "holds 36",
+        ],
+    );
+    let p = rewrite("shapes.h5", &|v| v[1] = 1);
+    refused(
+        &p,
+        &["dataset /shapes/vertices/shape: row 2 is of shape 0 after shape 1"],
+    );
 }
 
 #[test]

@@ -531,5 +531,78 @@ log_every = 5
             (floor - 27.0 * m * g).abs() < 1e-3 * 27.0 * m * g,
             "{floor}"
         );
+        polyhedra_file_and_pairs(&st, &out.join("final.h5"), a, ranks);
     }
+}
+
+/// What a polyhedra state file holds besides a sphere one, and what the analysis makes of
+/// it (the cube lattice of cubes of side `a`): the cube in the shape table, every particle
+/// its shape and a unit orientation, every point its pair's kind, the pairs the sums of
+/// their points, the face neighbours face contacts, the particle stresses the points'.
+fn polyhedra_file_and_pairs(st: &h5::State, file: &std::path::Path, a: f64, ranks: usize) {
+    let t = st
+        .shapes
+        .as_ref()
+        .expect("a polyhedra file has a shape table");
+    assert_eq!(
+        (t.vertices.len(), t.vertices[0].len(), t.faces[0].len()),
+        (1, 8, 6)
+    );
+    let unit = (2.0 / 3f64.sqrt()).powi(3); // a cube of circumscribed radius 1
+    assert!((t.volume(0) - unit).abs() < 1e-12, "{}", t.volume(0));
+    let p = &st.particles;
+    assert!(p.shape.iter().all(|&k| k == 0) && p.orientation.len() == 27);
+    for q in &p.orientation {
+        assert!(
+            (q.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-12,
+            "{q:?}"
+        );
+    }
+    let c = &st.contacts;
+    assert!(c.touch.len() == c.i.len() && c.touch.iter().all(|k| (1..=3).contains(k)));
+    let sample = granmpi::analysis::Sample::read(file, "cubes").unwrap();
+    // one edge per pair, its force the sum over the pair's points
+    let mut pairs = std::collections::BTreeMap::<(u64, u64), f64>::new();
+    for k in 0..c.i.len() {
+        if c.j[k] < u32::MAX as u64 && (c.fnormal[k] != 0.0 || c.gap[k] < 0.0) {
+            *pairs.entry((c.i[k], c.j[k])).or_default() += c.fnormal[k];
+        }
+    }
+    assert_eq!(sample.fnormal.len(), pairs.len(), "{ranks} ranks");
+    let total: f64 = pairs.values().sum();
+    let summed: f64 = sample.fnormal.iter().sum();
+    assert!((total - summed).abs() < 1e-12 * total, "{total} {summed}");
+    // the cubes one on another are face contacts carrying one cube's weight or two
+    let m_g = 2600.0 * a * a * a * 9.81;
+    let mut stacked = 0;
+    for (e, (&f, &kind)) in sample
+        .edges
+        .iter()
+        .zip(sample.fnormal.iter().zip(&sample.touch))
+    {
+        let d: Vec<f64> = (0..3)
+            .map(|x| sample.position[e.b][x] - sample.position[e.a][x])
+            .collect();
+        if d[0].abs() < 0.1 * a && d[1].abs() < 0.1 * a && (d[2].abs() - a).abs() < 0.1 * a {
+            stacked += 1;
+            assert_eq!(kind, 3, "{ranks} ranks: a cube on a cube is a face contact");
+            assert!(
+                f > 0.5 * m_g && f < 2.5 * m_g,
+                "{ranks} ranks: {f:e} against m g {m_g:e}"
+            );
+        }
+    }
+    assert_eq!(stacked, 18, "{ranks} ranks");
+    let an = granmpi::analysis::analyze(sample);
+    let kinds = an
+        .summary
+        .forces
+        .touch
+        .expect("polyhedra: contacts by kind");
+    assert!(kinds[2] >= 18, "{kinds:?}");
+    assert!(
+        an.summary.stress.file_vs_contacts < 1e-6,
+        "{}",
+        an.summary.stress.file_vs_contacts
+    );
 }

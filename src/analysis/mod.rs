@@ -60,6 +60,8 @@ pub struct Forces {
     pub beta: Option<ExpFit>,
     /// Fit `(fn/<fn>)^(−a)` over the weak forces, [`WEAK_RANGE`].
     pub weak_power: Option<PowerFit>,
+    /// Polyhedra: the compressive contacts (pairs) that are vertex, edge and face contacts.
+    pub touch: Option<[usize; 3]>,
 }
 
 /// Force statistics of a wet file over `f0 = κ R_max`.
@@ -239,6 +241,15 @@ pub fn analyze(sample: Sample) -> Analysis {
         max: x.iter().copied().fold(f64::NAN, f64::max),
         beta: pdf::exponential_fit(&x, STRONG_FROM, f64::INFINITY, Some(&force_pdf)),
         weak_power: pdf::power_fit(&force_pdf_log, WEAK_RANGE.0, WEAK_RANGE.1),
+        touch: s.polyhedra.then(|| {
+            let mut k = [0usize; 3];
+            for (t, f) in s.touch.iter().zip(&s.fnormal) {
+                if *f > 0.0 && (1..=3).contains(t) {
+                    k[*t as usize - 1] += 1;
+                }
+            }
+            k
+        }),
     };
     // wet: over f0
     let (wet_forces, force_pdf_f0) = match &s.meta.wet {
@@ -292,7 +303,19 @@ pub fn analyze(sample: Sample) -> Analysis {
     let relative_difference: [Option<f64>; 3] = std::array::from_fn(|a| {
         wall_stress[a].map(|w| (sum[4 * a] - w) / w.abs().max(mean_abs_p).max(f64::MIN_POSITIVE))
     });
-    let recomputed = stress::particle_stress(&s.id, &s.radius, &s.rows, nu);
+    let recomputed = if s.polyhedra {
+        stress::particle_stress_points(
+            &s.id,
+            &s.position,
+            &s.volume_of,
+            &s.rows,
+            nu,
+            s.meta.periodic,
+            len,
+        )
+    } else {
+        stress::particle_stress(&s.id, &s.radius, &s.rows, nu)
+    };
     let smax = s
         .stress
         .iter()
@@ -457,7 +480,7 @@ mod tests {
             },
             particles: p,
             contacts: c,
-            particle_rank: Vec::new(),
+            ..Default::default()
         }
     }
 

@@ -122,6 +122,16 @@ pub fn headline(a: &Analysis) -> String {
         100.0 * s.forces.below_mean_fraction,
         s.forces.beta.map_or("-".into(), |f| format!("{:.3} +- {:.3}", f.rate, f.error))
     );
+    if let Some([v, e, f]) = s.forces.touch {
+        let all = (v + e + f).max(1) as f64;
+        let _ = write!(
+            l,
+            ", contacts by kind {:.1}% vertex, {:.1}% edge, {:.1}% face",
+            100.0 * v as f64 / all,
+            100.0 * e as f64 / all,
+            100.0 * f as f64 / all
+        );
+    }
     if let Some(w) = &s.wet_forces {
         let r = |f: &Option<ExpFit>| {
             f.map_or("-".into(), |f| format!("{:.2} +- {:.2}", f.rate, f.error))
@@ -689,6 +699,27 @@ fn markdown(
             100.0 * f.below_mean_fraction, f.pdf_at_zero, f.pdf_at_zero_error, f.peak, f.max,
             opt(&f.beta), weak
         );
+    }
+    if all.iter().any(|a| a.summary.forces.touch.is_some()) {
+        let _ = writeln!(
+            m,
+            "\n### Kinds of contact (polyhedra; a contact is a pair, its force the sum over its points)\n"
+        );
+        header(&mut m, &["label", "vertex", "edge", "face"]);
+        for a in all {
+            if let Some(k) = a.summary.forces.touch {
+                let all = (k[0] + k[1] + k[2]).max(1) as f64;
+                let share = |x: usize| format!("{x} ({:.1}%)", 100.0 * x as f64 / all);
+                let _ = writeln!(
+                    m,
+                    "| {} | {} | {} | {} |",
+                    a.summary.label,
+                    share(k[0]),
+                    share(k[1]),
+                    share(k[2])
+                );
+            }
+        }
     }
     if all.iter().any(|a| a.summary.wet) {
         let _ = writeln!(m, "\n### Over f0 (wet files)\n");

@@ -81,10 +81,57 @@ pub struct Sample {
     pub wall: Vec<usize>,
     /// Normal force of each (on the wall, compressive positive).
     pub wall_fn: Vec<f64>,
+    /// Whether the file is of polyhedra (a contact is then a pair of bodies, summed over
+    /// its points: [`pair_sums`]).
+    pub polyhedra: bool,
+    /// The kind of each force-carrying particle–particle contact, 1 vertex, 2 edge, 3 face
+    /// (polyhedra; empty for spheres).
+    pub touch: Vec<u8>,
+    /// Each particle's volume, m³ (polyhedra, from the shape table; empty for spheres).
+    pub volume_of: Vec<f64>,
     /// The contact rows as stored (for the particle-stress check).
     pub rows: ContactRows,
     /// Particle ids.
     pub id: Vec<u64>,
+}
+
+/// The rows of a polyhedra file summed per pair (the same `i` and `j`, in the order of their
+/// first row): the normal force the sum of the points' normal forces, the normal the
+/// direction of the sum of their normal force vectors (the first point's when that is 0),
+/// the tangential force the sum of theirs, the gap the smallest, the kind the first's (a
+/// pair's points share it). Wall rows are summed per particle and wall alike.
+pub fn pair_sums(c: &ContactRows) -> ContactRows {
+    let mut out = ContactRows::default();
+    let mut at: std::collections::HashMap<(u64, u64), usize> = std::collections::HashMap::new();
+    let mut vec_n: Vec<[f64; 3]> = Vec::new();
+    for r in 0..c.i.len() {
+        let k = *at.entry((c.i[r], c.j[r])).or_insert_with(|| {
+            out.i.push(c.i[r]);
+            out.j.push(c.j[r]);
+            out.point.push(c.point[r]);
+            out.normal.push(c.normal[r]);
+            out.fnormal.push(0.0);
+            out.ft.push([0.0; 3]);
+            out.gap.push(f64::INFINITY);
+            out.history.push([0.0; 3]);
+            out.touch.push(c.touch[r]);
+            vec_n.push([0.0; 3]);
+            out.i.len() - 1
+        });
+        out.fnormal[k] += c.fnormal[r];
+        for a in 0..3 {
+            out.ft[k][a] += c.ft[r][a];
+            vec_n[k][a] += c.fnormal[r] * c.normal[r][a];
+        }
+        out.gap[k] = out.gap[k].min(c.gap[r]);
+    }
+    for (k, v) in vec_n.iter().enumerate() {
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if l > 0.0 {
+            out.normal[k] = [v[0] / l, v[1] / l, v[2] / l];
+        }
+    }
+    out
 }
 
 impl Sample {
@@ -104,8 +151,10 @@ impl Sample {
             meta,
             particles,
             contacts,
+            shapes,
             ..
         } = state;
+        let polyhedra = shapes.is_some();
         let bad = |m: String| AnalysisError::input(path.display(), m);
         let n = particles.id.len();
         if n == 0 {
@@ -147,6 +196,18 @@ impl Sample {
             .map(|(k, &id)| (id, k))
             .collect();
         let len: [f64; 3] = std::array::from_fn(|a| meta.box_hi[a] - meta.box_lo[a]);
+        let volume_of = match &shapes {
+            Some(t) => {
+                let unit: Vec<f64> = (0..t.vertices.len()).map(|k| t.volume(k)).collect();
+                particles
+                    .shape
+                    .iter()
+                    .zip(&particles.radius)
+                    .map(|(&k, r)| unit.get(k as usize).copied().unwrap_or(f64::NAN) * r.powi(3))
+                    .collect()
+            }
+            None => Vec::new(),
+        };
         let mut s = Sample {
             label: label.to_string(),
             path: path.to_path_buf(),
@@ -163,10 +224,27 @@ impl Sample {
             wall_particle: Vec::new(),
             wall: Vec::new(),
             wall_fn: Vec::new(),
+            polyhedra,
+            touch: Vec::new(),
+            volume_of,
             rows: ContactRows::default(),
             id: particles.id,
         };
-        for c in 0..m {
+        // polyhedra: a contact is a pair, its rows its points (the paper counts the pair)
+        let pairs = if polyhedra {
+            if contacts.touch.len() != m {
+                return Err(bad(format!(
+                    "/contacts/touch has {} rows, /contacts/i has {m}",
+                    contacts.touch.len()
+                )));
+            }
+            Some(pair_sums(&contacts))
+        } else {
+            None
+        };
+        let all = contacts;
+        let contacts = pairs.as_ref().unwrap_or(&all);
+        for c in 0..contacts.i.len() {
             // a force-carrying row: an overlap (MD), a non-zero force (CD contacts close at a
             // gap of rounding size), or a liquid bond across a gap
             let carries = contacts.gap[c] < 0.0
@@ -194,7 +272,14 @@ impl Sample {
                 )));
             };
             let nrm = contacts.normal[c];
-            let l = s.radius[a] + s.radius[b] + contacts.gap[c];
+            // the image of b a touches: along the normal from a's centre for spheres; the
+            // nearest image for polyhedra (their points are off the line of centres, and the
+            // box holds three cut-offs)
+            let l = if polyhedra {
+                0.0
+            } else {
+                s.radius[a] + s.radius[b] + contacts.gap[c]
+            };
             let mf: [f64; 3] = std::array::from_fn(|ax| {
                 if s.meta.periodic[ax] && len[ax] > 0.0 {
                     ((s.position[a][ax] + l * nrm[ax] - s.position[b][ax]) / len[ax]).round()
@@ -216,8 +301,11 @@ impl Sample {
             s.normal.push(nrm);
             s.ft.push(contacts.ft[c]);
             s.gap.push(contacts.gap[c]);
+            if polyhedra {
+                s.touch.push(contacts.touch[c]);
+            }
         }
-        s.rows = contacts;
+        s.rows = all;
         Ok(s)
     }
 

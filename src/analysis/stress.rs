@@ -13,16 +13,62 @@ pub fn particle_stress(
     contacts: &ContactRows,
     nu: f64,
 ) -> Vec<[f64; 9]> {
+    summed(
+        ids,
+        contacts,
+        |s, k, c, side| add_contact(s, radius[k], contacts, c, side),
+        |s, k| scale_by_volume(s, radius[k], nu),
+    )
+}
+
+/// Particle stresses of polyhedra (row-major 3×3), from a contact table of points: each
+/// point's lever runs from the particle's centre (`position`) to the point, the nearest
+/// image on the periodic axes of a box of lengths `len`, and the sum is divided by the
+/// volume share `V/ν` (`volume` each particle's). Contacts whose particles are not in `ids`
+/// are skipped.
+pub fn particle_stress_points(
+    ids: &[u64],
+    position: &[[f64; 3]],
+    volume: &[f64],
+    contacts: &ContactRows,
+    nu: f64,
+    periodic: [bool; 3],
+    len: [f64; 3],
+) -> Vec<[f64; 9]> {
+    let add = |s: &mut [f64; 9], k: usize, c: usize, side: Side| {
+        let lever: [f64; 3] = std::array::from_fn(|a| {
+            let d = contacts.point[c][a] - position[k][a];
+            if periodic[a] {
+                d - (d / len[a]).round() * len[a]
+            } else {
+                d
+            }
+        });
+        crate::particles::stress::add_point_contact(s, &lever, &contacts.force(c), side);
+    };
+    summed(ids, contacts, add, |s, k| {
+        crate::particles::stress::scale_by(s, volume[k], nu)
+    })
+}
+
+/// The stress sums of the particles `ids` over the rows of `contacts` (`add` adds row c's
+/// share to particle k's on its side), each then scaled by `scale`.
+fn summed(
+    ids: &[u64],
+    contacts: &ContactRows,
+    add: impl Fn(&mut [f64; 9], usize, usize, Side),
+    scale: impl Fn(&mut [f64; 9], usize),
+) -> Vec<[f64; 9]> {
     let index: HashMap<u64, usize> = ids.iter().enumerate().map(|(k, &id)| (id, k)).collect();
     let mut s = vec![[0.0f64; 9]; ids.len()];
     for c in 0..contacts.i.len() {
         for (pid, side) in [(contacts.i[c], Side::I), (contacts.j[c], Side::J)] {
             let Some(&k) = index.get(&pid) else { continue };
-            add_contact(&mut s[k], radius[k], contacts, c, side);
+            add(&mut s[k], k, c, side);
         }
     }
     for (k, row) in s.iter_mut().enumerate() {
-        scale_by_volume(row, radius[k], nu);
+        scale(row, k);
     }
     s
 }

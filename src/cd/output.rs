@@ -6,7 +6,7 @@ use super::contact::AnyContact;
 use super::step::{global_sums, Cd};
 use crate::domain::Comm;
 use crate::geometry::sphere_sphere;
-use crate::io::h5::{ContactRows, Meta, ParticleRows, State};
+use crate::io::h5::{ContactRows, Meta, ParticleRows, ShapeTable, State};
 use crate::particles::stress::{add_point_contact, scale_by, scale_by_volume, Side};
 
 impl Cd {
@@ -25,7 +25,9 @@ impl Cd {
         for (key, ct, r) in self.contacts.iter() {
             let a = ct.a() as usize;
             let gap = self.gap(&ct);
-            if r[0] == 0.0 && gap >= 0.0 {
+            // a guard's gap is along another axis than the pair's: no overlap of the pair
+            let guard = matches!(ct, AnyContact::Point(q) if q.guard);
+            if r[0] == 0.0 && (gap >= 0.0 || guard) {
                 continue;
             }
             let row = c.i.len();
@@ -36,6 +38,7 @@ impl Cd {
             let point = match ct {
                 AnyContact::Point(q) => {
                     levers.push([q.la.into(), q.lb.into()]);
+                    c.touch.push(q.touch);
                     p.x[a] + q.la
                 }
                 _ => p.x[a] + n * sphere_sphere::lever(p.radius[a], gap),
@@ -84,6 +87,17 @@ impl Cd {
                 s
             })
             .collect();
+        let mut particles = ParticleRows::owned(p, n_own, &self.sbox, stress, Vec::new());
+        if self.shapes().is_some() {
+            particles.orientation = p.orientation[..n_own]
+                .iter()
+                .map(|q| {
+                    let c = q.quaternion();
+                    [c.w, c.i, c.j, c.k]
+                })
+                .collect();
+            particles.shape = p.shape[..n_own].to_vec();
+        }
         State {
             meta: Meta {
                 version: env!("CARGO_PKG_VERSION").to_string(),
@@ -99,9 +113,10 @@ impl Cd {
                 converged,
                 wet: None,
             },
-            particles: ParticleRows::owned(p, n_own, &self.sbox, stress, Vec::new()),
+            particles,
             contacts: c,
             particle_rank: Vec::new(),
+            shapes: self.shapes().map(ShapeTable::of),
         }
     }
 }

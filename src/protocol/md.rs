@@ -224,6 +224,7 @@ pub fn state_of<N: NormalLaw, T: TangentialLaw, C: CohesionLaw>(
         particles,
         contacts: c,
         particle_rank: Vec::new(),
+        shapes: None,
     }
 }
 

@@ -19,6 +19,21 @@
 //!   `/contacts/volume` (bridge volume, m³) and `/contacts/bonded` (u8), with the tensile
 //!   bonds across a gap among the contact rows (gap > 0); `/particles/liquid` (held, m³).
 //!
+//! - polyhedra scenes only (root attribute `polyhedra = 1`; a sphere file has `polyhedra =
+//!   0`, or no such attribute if older, and none of these): the shape table, the same for
+//!   every rank and written once, in the body frame at a circumscribed radius of 1 (a
+//!   particle is its shape scaled by its `radius` and turned by its `orientation`):
+//!   `/shapes/vertices/position` V×3 and `/shapes/vertices/shape` (the shape each vertex is
+//!   of, the vertices of a shape in a run, shape 0 first), `/shapes/faces/shape` and
+//!   `/shapes/faces/size` (each face's shape and vertex count, the faces of a shape in a run)
+//!   and `/shapes/face_vertices/vertex` (each face's vertices in turn, indices among its
+//!   shape's vertices, counter-clockwise seen from outside); `/particles/orientation` N×4
+//!   (the unit quaternion from the body frame to the lab frame, scalar first: w, x, y, z) and
+//!   `/particles/shape` (u32, the row's shape); `/contacts/touch` (u8: 1 a vertex on a face,
+//!   2 an edge on a face or two crossing edges, 3 a face on a face; every point of a pair
+//!   has its pair's kind; the pair is `i`, `j`, and the paper's contact force of a pair is
+//!   the sum over its rows).
+//!
 //! A file is written under a temporary name and renamed when complete, so a killed run
 //! never leaves a partial file under the final name. It is written in the HDF5 1.8 format
 //! or later (superblock version 2, checksummed superblock and object headers), with
@@ -42,7 +57,7 @@ pub use reader::{
 };
 pub use schema::{
     check_finite, check_non_negative, check_positive, check_rows, check_schema_version,
-    check_state, DATASETS, ROOT_ATTRS, SCHEMA_VERSION,
+    check_state, DATASETS, POLYHEDRA_DATASETS, ROOT_ATTRS, SCHEMA_VERSION,
 };
 pub use table::{
     bits3, fbits, from_bits3, particle_table, read_particle_table, scalar, scalar_table, Column,
@@ -154,6 +169,11 @@ pub struct ParticleRows {
     pub pressure: Vec<f64>,
     /// Liquid held outside bridges, m³ (wet scenes; empty otherwise).
     pub liquid: Vec<f64>,
+    /// Orientations, unit quaternions (w, x, y, z) from the body frame to the lab frame
+    /// (polyhedra scenes; empty otherwise).
+    pub orientation: Vec<[f64; 4]>,
+    /// Shape indices into the state's shape table (polyhedra scenes; empty otherwise).
+    pub shape: Vec<u32>,
 }
 
 /// Fills row dataset `$row` of `$rows` from column `$name` of the first `$n` particles of
@@ -233,6 +253,9 @@ pub struct ContactRows {
     pub volume: Vec<f64>,
     /// Bridge formed, 0 or 1 (wet scenes; empty otherwise).
     pub bonded: Vec<u8>,
+    /// The kind of the pair's contact, 1 vertex, 2 edge, 3 face (polyhedra scenes; empty
+    /// otherwise).
+    pub touch: Vec<u8>,
 }
 
 impl ContactRows {
@@ -270,6 +293,47 @@ pub struct State {
     pub contacts: ContactRows,
     /// Owner rank of each particle row (read back only).
     pub particle_rank: Vec<u32>,
+    /// The shapes (polyhedra scenes; None for spheres).
+    pub shapes: Option<ShapeTable>,
+}
+
+/// The shapes of a polyhedra scene, in the body frame at a circumscribed radius of 1.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ShapeTable {
+    /// Each shape's vertices.
+    pub vertices: Vec<Vec<[f64; 3]>>,
+    /// Each shape's faces: indices among its vertices, counter-clockwise seen from outside.
+    pub faces: Vec<Vec<Vec<u32>>>,
+}
+
+impl ShapeTable {
+    /// The volume of shape `k` (at a circumscribed radius of 1): the divergence theorem
+    /// over its faces, each fanned into triangles from its first vertex.
+    pub fn volume(&self, k: usize) -> f64 {
+        let v = &self.vertices[k];
+        let at = |i: u32| nalgebra::Vector3::from(v[i as usize]);
+        let mut six = 0.0;
+        for f in &self.faces[k] {
+            for w in 2..f.len() {
+                six += at(f[0]).dot(&at(f[w - 1]).cross(&at(f[w])));
+            }
+        }
+        six / 6.0
+    }
+
+    /// The table of `shapes`.
+    pub fn of(shapes: &[crate::geometry::polyhedron::Shape]) -> ShapeTable {
+        ShapeTable {
+            vertices: shapes
+                .iter()
+                .map(|s| s.vertices.iter().map(|&v| v.into()).collect())
+                .collect(),
+            faces: shapes
+                .iter()
+                .map(|s| (0..s.n_faces()).map(|k| s.face(k).to_vec()).collect())
+                .collect(),
+        }
+    }
 }
 
 /// Which driver writes the file.
@@ -346,7 +410,7 @@ mod tests {
             angular_velocity: vec![[0.0; 3], [1.0; 3]],
             stress: vec![[1.0; 9], [2.0; 9]],
             pressure: vec![1.0, 2.0],
-            liquid: Vec::new(),
+            ..Default::default()
         };
         s.contacts = ContactRows {
             i: vec![1],
@@ -357,8 +421,7 @@ mod tests {
             ft: vec![[0.0, 0.1, 0.0]],
             gap: vec![-1e-6],
             history: vec![[0.0; 3]],
-            volume: Vec::new(),
-            bonded: Vec::new(),
+            ..Default::default()
         };
         write_state(&path, &s, Driver::Serial).unwrap();
         assert!(!partial_name(&path).exists());
@@ -394,5 +457,78 @@ mod tests {
                 ..w
             }
         );
+        // a polyhedra file carries its shapes, orientations and kinds of contact
+        use crate::geometry::polyhedron::Shape;
+        let mut p = s.clone();
+        let shapes = [
+            Shape::cube(),
+            Shape::random(12, [1.0, 0.7, 0.5], 3).unwrap(),
+        ];
+        p.shapes = Some(ShapeTable::of(&shapes));
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        p.particles.orientation = vec![[1.0, 0.0, 0.0, 0.0], [h, 0.0, h, 0.0]];
+        p.particles.shape = vec![1, 0];
+        p.contacts.touch = vec![3];
+        write_state(&path, &p, Driver::Serial).unwrap();
+        let back = read_state(&path).unwrap();
+        assert_eq!(
+            back,
+            State {
+                particle_rank: vec![0, 0],
+                ..p.clone()
+            }
+        );
+        let t = back.shapes.unwrap();
+        assert_eq!(t.vertices[0].len(), 8);
+        assert_eq!(t.faces[0].len(), 6);
+        assert!(t.faces[0].iter().all(|f| f.len() == 4));
+        // a sphere file says so
+        write_state(&path, &s, Driver::Serial).unwrap();
+        assert_eq!(read_state(&path).unwrap().shapes, None);
+    }
+
+    #[test]
+    fn a_polyhedra_file_with_a_wrong_shape_table_or_orientation_is_refused() {
+        use crate::geometry::polyhedron::Shape;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.h5");
+        let mut s = State::default();
+        s.meta.box_hi = [1.0; 3];
+        s.particles = ParticleRows {
+            id: vec![0],
+            radius: vec![0.1],
+            density: vec![1.0],
+            position: vec![[0.5; 3]],
+            velocity: vec![[0.0; 3]],
+            angular_velocity: vec![[0.0; 3]],
+            stress: vec![[0.0; 9]],
+            pressure: vec![0.0],
+            orientation: vec![[1.0, 0.0, 0.0, 0.0]],
+            shape: vec![0],
+            ..Default::default()
+        };
+        s.shapes = Some(ShapeTable::of(&[Shape::tetrahedron()]));
+        write_state(&path, &s, Driver::Serial).unwrap();
+        read_state(&path).unwrap();
+        let refused = |st: &State, want: &str| {
+            write_state(&path, st, Driver::Serial).unwrap();
+            let e = read_state(&path).unwrap_err().to_string();
+            assert!(e.contains(want), "{e}");
+        };
+        let mut b = s.clone();
+        b.particles.orientation = vec![[1.0, 0.1, 0.0, 0.0]];
+        refused(&b, "/particles/orientation: row 0 (particle id 0) has norm");
+        let mut b = s.clone();
+        b.particles.shape = vec![1];
+        refused(
+            &b,
+            "/particles/shape: row 0 (particle id 0) is shape 1; allowed: 0 to 0",
+        );
+        let mut b = s.clone();
+        b.shapes.as_mut().unwrap().faces[0][1] = vec![0, 1, 9];
+        refused(&b, "shape 0 has a face with vertex 9; allowed: 0 to 3");
+        let mut b = s.clone();
+        b.shapes.as_mut().unwrap().vertices[0][2] = [2.0, 0.0, 0.0];
+        refused(&b, "shape 0 has a vertex at distance 2 from its centre");
     }
 }

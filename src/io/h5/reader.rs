@@ -6,8 +6,10 @@ use std::path::Path;
 use hdf5::{Dataset, File, Group, H5Type};
 
 use super::checksum::{rows_checksum, Checksummed, CHECKSUM};
-use super::schema::{check_layout, check_state, is_wet};
-use super::{err, Column, ContactRows, IoError, Meta, ParticleRows, State, Table, WetMeta};
+use super::schema::{check_layout, check_state, is_polyhedra, is_wet};
+use super::{
+    err, Column, ContactRows, IoError, Meta, ParticleRows, ShapeTable, State, Table, WetMeta,
+};
 
 /// Reads the extra table `name` of a file (every row; serial): each dataset of the group is
 /// a column, of u64 or f64 values.
@@ -121,6 +123,7 @@ fn read_state_checked(path: &Path) -> Result<State, String> {
     check_layout(&file)?;
     let root: &hdf5::Location = &file;
     let wet = is_wet(&file)?;
+    let polyhedra = is_polyhedra(&file)?;
     let f64s = |n: &str| read_attr::<f64>(root, n, &[]).map(|v| v[0]);
     let flag = |n: &str| -> Result<bool, String> {
         match read_attr::<u8>(root, n, &[])?[0] {
@@ -178,11 +181,16 @@ fn read_state_checked(path: &Path) -> Result<State, String> {
             .map(|c| std::array::from_fn(|k| c[k]))
             .collect(),
         pressure: g.read("pressure", &[])?,
-        liquid: if wet {
-            g.read("liquid", &[])?
+        liquid: g.read_if(wet, "liquid")?,
+        orientation: if polyhedra {
+            g.read::<f64>("orientation", &[4])?
+                .chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2], c[3]])
+                .collect()
         } else {
             Vec::new()
         },
+        shape: g.read_if(polyhedra, "shape")?,
     };
     let particle_rank = g.read("rank", &[])?;
     let g = RowGroup::open(&file, "contacts", "i", limit)?;
@@ -195,27 +203,86 @@ fn read_state_checked(path: &Path) -> Result<State, String> {
         ft: chunks3(g.read("ft", &[3])?),
         gap: g.read("gap", &[])?,
         history: chunks3(g.read("history", &[3])?),
-        volume: if wet {
-            g.read("volume", &[])?
-        } else {
-            Vec::new()
-        },
-        bonded: if wet {
-            g.read("bonded", &[])?
-        } else {
-            Vec::new()
-        },
+        volume: g.read_if(wet, "volume")?,
+        bonded: g.read_if(wet, "bonded")?,
+        touch: g.read_if(polyhedra, "touch")?,
     };
     // the rank column is read back through `particle_rank`; the contacts' is not kept
     g.read::<u32>("rank", &[])?;
+    let shapes = if polyhedra {
+        Some(read_shapes(&file, limit)?)
+    } else {
+        None
+    };
     let state = State {
         meta,
         particles,
         contacts,
         particle_rank,
+        shapes,
     };
     check_state(&state)?;
     Ok(state)
+}
+
+/// The shape table of a polyhedra file (see the layout in `io::h5`): the vertices and the
+/// faces of each shape, in turn.
+fn read_shapes(file: &File, limit: u64) -> Result<ShapeTable, String> {
+    let g = RowGroup::open(file, "shapes/vertices", "shape", limit)?;
+    let pos = chunks3(g.read("position", &[3])?);
+    let vshape: Vec<u64> = g.read("shape", &[])?;
+    let g = RowGroup::open(file, "shapes/faces", "shape", limit)?;
+    let fshape: Vec<u64> = g.read("shape", &[])?;
+    let size: Vec<u64> = g.read("size", &[])?;
+    let g = RowGroup::open(file, "shapes/face_vertices", "vertex", limit)?;
+    let fv: Vec<u64> = g.read("vertex", &[])?;
+    // each shape's rows in a run, shape 0 first, with no shape skipped
+    let runs = |col: &[u64], what: &str| -> Result<usize, String> {
+        let mut k = 0u64;
+        for (r, &s) in col.iter().enumerate() {
+            if s != k && s != k + 1 || (r == 0 && s != 0) {
+                return Err(format!(
+                    "dataset /shapes/{what}/shape: row {r} is of shape {s} after shape {k}; allowed: each shape's rows in a run, shapes 0, 1, 2, ... in turn"
+                ));
+            }
+            k = s;
+        }
+        Ok(if col.is_empty() { 0 } else { k as usize + 1 })
+    };
+    let n = runs(&vshape, "vertices")?;
+    if runs(&fshape, "faces")? != n {
+        return Err(format!(
+            "group /shapes: {n} shapes have vertices but {} have faces; allowed: the same shapes",
+            fshape.last().map_or(0, |&k| k + 1)
+        ));
+    }
+    let total: u64 = size
+        .iter()
+        .try_fold(0u64, |a, &s| a.checked_add(s))
+        .unwrap_or(u64::MAX);
+    if total != fv.len() as u64 {
+        return Err(format!(
+            "dataset /shapes/faces/size adds up to {total} vertices, /shapes/face_vertices holds {}; allowed: the same",
+            fv.len()
+        ));
+    }
+    let mut t = ShapeTable {
+        vertices: vec![Vec::new(); n],
+        faces: vec![Vec::new(); n],
+    };
+    for (x, &k) in pos.into_iter().zip(&vshape) {
+        t.vertices[k as usize].push(x);
+    }
+    let mut at = 0usize;
+    for (&k, &m) in fshape.iter().zip(&size) {
+        let face = fv[at..at + m as usize]
+            .iter()
+            .map(|&i| u32::try_from(i).unwrap_or(u32::MAX))
+            .collect();
+        at += m as usize;
+        t.faces[k as usize].push(face);
+    }
+    Ok(t)
 }
 
 /// Reads attribute `name` of `loc`, checked to be of type `T` with the given shape (`[]`: a
@@ -347,6 +414,16 @@ impl RowGroup {
             rows: shape[0],
             limit,
         })
+    }
+
+    /// Reads dataset `name` of one value per row when `present` (a column of some scenes
+    /// only), else nothing.
+    pub fn read_if<T: Checksummed>(&self, present: bool, name: &str) -> Result<Vec<T>, String> {
+        if present {
+            self.read(name, &[])
+        } else {
+            Ok(Vec::new())
+        }
     }
 
     /// Reads dataset `name` with `tail` values per row (`[]`: one, `[3]`: N×3, `[3, 3]`:

@@ -4,7 +4,7 @@
 use hdf5::File;
 
 use super::reader::read_attr;
-use super::{flat3, flat9, State};
+use super::{flat3, flat9, ShapeTable, State};
 
 /// The layout version of the state files this build writes and reads (root attribute
 /// `schema_version`): 2, the first with a checksum on every dataset. Files without the
@@ -13,20 +13,43 @@ pub const SCHEMA_VERSION: u32 = 2;
 /// Whether a state file is of a wet scene (root attribute `cohesion = 1`; files from before
 /// the attribute are dry).
 pub(super) fn is_wet(file: &File) -> Result<bool, String> {
+    scene_flag(file, "cohesion", "dry", "wet")
+}
+
+/// Whether a state file is of a polyhedra scene (root attribute `polyhedra = 1`; files from
+/// before the attribute are of spheres).
+pub(super) fn is_polyhedra(file: &File) -> Result<bool, String> {
+    scene_flag(file, "polyhedra", "spheres", "polyhedra")
+}
+
+/// Root attribute `name`, 0 (`no`) or 1 (`yes`); a file without it is `no`.
+fn scene_flag(file: &File, name: &str, no: &str, yes: &str) -> Result<bool, String> {
     let names = file
         .attr_names()
         .map_err(|x| format!("the root attributes cannot be read ({x})"))?;
-    if !names.iter().any(|n| n == "cohesion") {
+    if !names.iter().any(|n| n == name) {
         return Ok(false);
     }
-    match read_attr::<u8>(file, "cohesion", &[])?[0] {
+    match read_attr::<u8>(file, name, &[])?[0] {
         0 => Ok(false),
         1 => Ok(true),
         v => Err(format!(
-            "root attribute cohesion is {v}; allowed: 0 (dry) or 1 (wet)"
+            "root attribute {name} is {v}; allowed: 0 ({no}) or 1 ({yes})"
         )),
     }
 }
+
+/// The datasets of a polyhedra scene's file besides [`DATASETS`].
+pub const POLYHEDRA_DATASETS: [&str; 8] = [
+    "particles/orientation",
+    "particles/shape",
+    "contacts/touch",
+    "shapes/vertices/position",
+    "shapes/vertices/shape",
+    "shapes/faces/shape",
+    "shapes/faces/size",
+    "shapes/face_vertices/vertex",
+];
 
 /// Root attributes every state file has.
 pub const ROOT_ATTRS: [&str; 11] = [
@@ -83,13 +106,19 @@ pub(super) fn check_layout(file: &File) -> Result<(), String> {
         }
     }
     let wet = is_wet(file)?;
+    let polyhedra = is_polyhedra(file)?;
     let mut need: Vec<&str> = DATASETS.to_vec();
     if wet {
         need.extend(["particles/liquid", "contacts/volume", "contacts/bonded"]);
     }
+    if polyhedra {
+        need.extend(POLYHEDRA_DATASETS);
+    }
     let why = |d: &str| {
         if d.ends_with("liquid") || d.ends_with("volume") || d.ends_with("bonded") {
             "the file is of a wet scene: cohesion = 1"
+        } else if POLYHEDRA_DATASETS.contains(&d) {
+            "the file is of a polyhedra scene: polyhedra = 1"
         } else {
             "every granmpi state file has it"
         }
@@ -97,11 +126,28 @@ pub(super) fn check_layout(file: &File) -> Result<(), String> {
     let top = file
         .member_names()
         .map_err(|x| format!("the root group cannot be read, the file is damaged ({x})"))?;
-    for name in ["particles", "contacts"] {
-        if !top.iter().any(|t| t == name) {
-            return Err(format!(
-                "group /{name} is missing (every granmpi state file has it)"
-            ));
+    let mut groups = vec!["particles", "contacts"];
+    if polyhedra {
+        groups.extend(["shapes/vertices", "shapes/faces", "shapes/face_vertices"]);
+        if !top.iter().any(|t| t == "shapes") {
+            return Err(
+                "group /shapes is missing (the file is of a polyhedra scene: polyhedra = 1)".into(),
+            );
+        }
+    }
+    for name in groups {
+        let present = if name.contains('/') {
+            file.link_exists(name)
+        } else {
+            top.iter().any(|t| t == name)
+        };
+        if !present {
+            let why = if name.starts_with("shapes") {
+                "the file is of a polyhedra scene: polyhedra = 1"
+            } else {
+                "every granmpi state file has it"
+            };
+            return Err(format!("group /{name} is missing ({why})"));
         }
         let g = file
             .group(name)
@@ -109,7 +155,7 @@ pub(super) fn check_layout(file: &File) -> Result<(), String> {
         let members = g
             .member_names()
             .map_err(|x| format!("group /{name} cannot be read, the file is damaged ({x})"))?;
-        for d in need.iter().filter(|d| d.starts_with(name)) {
+        for d in need.iter().filter(|d| d.starts_with(&format!("{name}/"))) {
             let leaf = &d[name.len() + 1..];
             if !members.iter().any(|m| m == leaf) {
                 return Err(format!("dataset /{d} is missing ({})", why(d)));
@@ -281,6 +327,11 @@ pub fn check_state(s: &State) -> Result<(), String> {
     if wet {
         cols.push(("liquid", p.liquid.len(), 1));
     }
+    let polyhedra = s.shapes.is_some();
+    if polyhedra {
+        cols.push(("orientation", p.orientation.len() * 4, 4));
+        cols.push(("shape", p.shape.len(), 1));
+    }
     check_rows("/particles", &cols)?;
     let n = p.id.len();
     if n == 0 {
@@ -310,6 +361,28 @@ pub fn check_state(s: &State) -> Result<(), String> {
     if wet {
         check_non_negative("/particles/liquid", &p.liquid, &prow)?;
     }
+    if let Some(t) = &s.shapes {
+        check_shapes(t)?;
+        let flat: Vec<f64> = p.orientation.iter().flatten().copied().collect();
+        check_finite("/particles/orientation", &flat, 4, &prow)?;
+        for (r, q) in p.orientation.iter().enumerate() {
+            let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if (norm - 1.0).abs() > 1e-9 {
+                return Err(format!(
+                    "dataset /particles/orientation: {} has norm {norm}; allowed: a unit quaternion (to 1e-9)",
+                    prow(r)
+                ));
+            }
+        }
+        if let Some(r) = p.shape.iter().position(|&k| k as usize >= t.vertices.len()) {
+            return Err(format!(
+                "dataset /particles/shape: {} is shape {}; allowed: 0 to {} (the shapes of /shapes)",
+                prow(r),
+                p.shape[r],
+                t.vertices.len() - 1
+            ));
+        }
+    }
     let c = &s.contacts;
     let mut cols = vec![
         ("i", c.i.len(), 1),
@@ -324,6 +397,9 @@ pub fn check_state(s: &State) -> Result<(), String> {
     if wet {
         cols.push(("volume", c.volume.len(), 1));
         cols.push(("bonded", c.bonded.len(), 1));
+    }
+    if polyhedra {
+        cols.push(("touch", c.touch.len(), 1));
     }
     check_rows("/contacts", &cols)?;
     let crow = |r: usize| format!("row {r} (contact {} - {})", c.i[r], c.j[r]);
@@ -358,6 +434,59 @@ pub fn check_state(s: &State) -> Result<(), String> {
                 crow(r),
                 c.bonded[r]
             ));
+        }
+    }
+    if let Some(r) = c.touch.iter().position(|&k| !(1..=3).contains(&k)) {
+        return Err(format!(
+            "dataset /contacts/touch: {} holds {}; allowed: 1 (vertex), 2 (edge) or 3 (face)",
+            crow(r),
+            c.touch[r]
+        ));
+    }
+    Ok(())
+}
+
+/// Checks a shape table: at least one shape, each with at least 4 finite vertices within
+/// the unit sphere (to 1e-9: the circumscribed radius is 1) and at least 4 faces of at least
+/// 3 of its vertices each.
+fn check_shapes(t: &ShapeTable) -> Result<(), String> {
+    if t.vertices.is_empty() || t.vertices.len() != t.faces.len() {
+        return Err(format!(
+            "group /shapes holds {} shapes by their vertices and {} by their faces; allowed: the same number, at least 1",
+            t.vertices.len(),
+            t.faces.len()
+        ));
+    }
+    for (k, (v, f)) in t.vertices.iter().zip(&t.faces).enumerate() {
+        if v.len() < 4 || f.len() < 4 {
+            return Err(format!(
+                "group /shapes: shape {k} has {} vertices and {} faces; allowed: at least 4 of each (a polyhedron)",
+                v.len(),
+                f.len()
+            ));
+        }
+        for x in v {
+            let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+            if !(r <= 1.0 + 1e-9) {
+                return Err(format!(
+                    "dataset /shapes/vertices/position: shape {k} has a vertex at distance {} from its centre; allowed: finite, at most 1 (the circumscribed radius)",
+                    num(r)
+                ));
+            }
+        }
+        for face in f {
+            if face.len() < 3 {
+                return Err(format!(
+                    "dataset /shapes/faces/size: shape {k} has a face of {} vertices; allowed: at least 3",
+                    face.len()
+                ));
+            }
+            if let Some(&i) = face.iter().find(|&&i| i as usize >= v.len()) {
+                return Err(format!(
+                    "dataset /shapes/face_vertices/vertex: shape {k} has a face with vertex {i}; allowed: 0 to {} (its vertices)",
+                    v.len() - 1
+                ));
+            }
         }
     }
     Ok(())

@@ -15,7 +15,7 @@ use mpi::traits::*;
 
 use super::checksum::{rows_checksum, Checksummed, CHECKSUM};
 use super::schema::SCHEMA_VERSION;
-use super::{err, flat3, flat9, Column, Driver, IoError, State, Table};
+use super::{err, flat3, flat9, Column, Driver, IoError, ShapeTable, State, Table};
 
 /// The temporary name a file is written under.
 pub fn partial_name(path: &Path) -> PathBuf {
@@ -262,6 +262,10 @@ fn write_inner(
         .create("cohesion")
         .and_then(|a| a.write_scalar(&(m.wet.is_some() as u8)))
         .map_err(e)?;
+    file.new_attr::<u8>()
+        .create("polyhedra")
+        .and_then(|a| a.write_scalar(&(s.shapes.is_some() as u8)))
+        .map_err(e)?;
     if let Some(w) = &m.wet {
         for (name, v) in w.named() {
             file.new_attr::<f64>()
@@ -282,6 +286,10 @@ fn write_inner(
         .map_err(e)?;
 
     write_groups(&file, s, driver, rank, collective, tmp)?;
+    if let Some(t) = &s.shapes {
+        // the same table on every rank: rank 0 writes its rows
+        write_tables(&file, &shape_tables(t, rank == 0), driver, collective, tmp)?;
+    }
     write_tables(&file, extra, driver, collective, tmp)?;
     file.close().map_err(e)?;
     Ok(())
@@ -310,6 +318,12 @@ fn write_groups(
     if wet {
         w.put("liquid", &p.liquid, 1, "m^3")?;
     }
+    let polyhedra = s.shapes.is_some();
+    if polyhedra {
+        let q: Vec<f64> = p.orientation.iter().flatten().copied().collect();
+        w.put("orientation", &q, 4, "1")?;
+        w.put("shape", &p.shape, 1, "1")?;
+    }
     w.put("rank", &vec![rank; p.id.len()], 1, "1")?;
 
     let c = &s.contacts;
@@ -325,6 +339,9 @@ fn write_groups(
     if wet {
         w.put("volume", &c.volume, 1, "m^3")?;
         w.put("bonded", &c.bonded, 1, "1")?;
+    }
+    if polyhedra {
+        w.put("touch", &c.touch, 1, "1")?;
     }
     w.put("rank", &vec![rank; c.i.len()], 1, "1")?;
     Ok(())
@@ -523,6 +540,33 @@ fn new_group(file: &File, name: &str) -> hdf5::Result<Group> {
 }
 
 /// Writes the extra tables (collective: every rank lists the same tables and columns).
+/// The shape table as the file's three tables (`shapes/vertices`, `shapes/faces`,
+/// `shapes/face_vertices`; see the module's layout), with rows only when `mine`.
+pub(super) fn shape_tables(t: &ShapeTable, mine: bool) -> [Table; 3] {
+    let (mut pos, mut vshape) = (Vec::new(), Vec::new());
+    let (mut fshape, mut size, mut fv) = (Vec::new(), Vec::new(), Vec::new());
+    if mine {
+        for (k, (v, f)) in t.vertices.iter().zip(&t.faces).enumerate() {
+            pos.extend(v.iter().flatten());
+            vshape.extend(std::iter::repeat_n(k as u64, v.len()));
+            for face in f {
+                fshape.push(k as u64);
+                size.push(face.len() as u64);
+                fv.extend(face.iter().map(|&i| i as u64));
+            }
+        }
+    }
+    let mut v = Table::new("shapes/vertices", vshape.len());
+    v.col("position", 3, Column::F64(pos))
+        .col("shape", 1, Column::U64(vshape));
+    let mut f = Table::new("shapes/faces", fshape.len());
+    f.col("shape", 1, Column::U64(fshape))
+        .col("size", 1, Column::U64(size));
+    let mut c = Table::new("shapes/face_vertices", fv.len());
+    c.col("vertex", 1, Column::U64(fv));
+    [v, f, c]
+}
+
 fn write_tables(
     file: &File,
     tables: &[Table],
