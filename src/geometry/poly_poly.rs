@@ -615,7 +615,15 @@ impl Pair<'_> {
         // every other vertex of the incident body within the alert distance over the
         // reference face: where two vertices on different faces are nearly as deep, the
         // incident face holds only one, and the other sank unseen (measured: a pair whose
-        // deepest vertex alternated between two crept 2e-5 d_min deeper per step)
+        // deepest vertex alternated between two crept 2e-5 d_min deeper per step). "Over
+        // the face" reaches the alert distance beyond its sides: a vertex pointing at the
+        // face's edge from just outside it is what the pair closes by, and the clipped
+        // incident face does not hold it (measured: a spinning body's vertex 6e-4 d_min
+        // outside a face, 2.2e-3 d_min from the other body, while the manifold's points were
+        // 0.35 d_min away: the pair was no contact, and overlapped by 1.6e-2 d_min the next
+        // step). The face's plane bounds the other body, so holding such a vertex above it
+        // never lets the bodies overlap; for a step it may hold up a vertex that would have
+        // passed round the edge.
         for (v, x) in ip.vertices.iter().enumerate() {
             let x = x + ishift;
             if n.dot(&x) - plane > alert
@@ -660,6 +668,29 @@ impl Pair<'_> {
                 Label::Corner(i, j) => (2 << 20) | (i << 12) | (j << 4),
             };
             kept[nk] = (c.x, s, (flag << 30) | ((k as u32) << 22) | id);
+            nk += 1;
+        }
+        // the incident body's deepest vertex, when the points above lost it: outside the
+        // reference face's sides (a vertex pointing at the face's edge from just beyond it)
+        // it is in neither the clipped face nor the vertices over the face, and the pair
+        // then looks further apart than its separation says (measured in quick S3's
+        // collapse: a spinning body's vertex 6e-4 d_min beyond a face, 2.2e-3 d_min from
+        // the other body, with the manifold's points 0.35 d_min away: the pair was no
+        // contact, and overlapped by 1.6e-2 d_min the next step). The face's plane bounds
+        // the other body, so holding that vertex above it never lets the bodies overlap.
+        // Only that vertex, and only then: every vertex within the alert distance beyond
+        // the sides held up vertices that pass round an edge (measured: a lattice of cubes
+        // carried its layers through diagonal neighbours, and quick S3's overlaps after
+        // jamming rose from 2e-4 to 1.5e-2 d_min on one rank)
+        let xd = ip.vertices[deep] + ishift;
+        let sd = n.dot(&xd) - plane;
+        let shallowest = kept[..nk].iter().map(|q| q.1).fold(f64::INFINITY, f64::min);
+        if sd <= alert && shallowest > sd + FLAT * r && nk < kept.len() {
+            kept[nk] = (
+                xd,
+                sd,
+                (flag << 30) | ((k as u32) << 22) | ((deep as u32) << 12),
+            );
             nk += 1;
         }
         if nk == 0 {
@@ -1245,17 +1276,21 @@ mod tests {
             } else {
                 n_apart += 1;
             }
-            let edge = m.points[0].feature >> 30 == 2;
-            if edge {
-                // the edges' separation: a lower bound of the distance, the overlap exact
-                assert!(
-                    got <= want.max(0.0) + 1e-9 && got >= want - 1e-9,
-                    "edge: ours {got}, parry {want}"
-                );
+            // the best axis's separation: a lower bound of the distance, the overlap exact;
+            // the closest point is among the manifold's, so its gap is that separation (the
+            // incident face's points alone, clipped to the reference face, were no closer than
+            // the bodies but could be much further: a vertex just outside the face was lost)
+            let kind = if m.points[0].feature >> 30 == 2 {
+                "edge"
             } else {
-                // a point on the incident face above (or in) the reference face: no closer
-                // than the bodies are
-                assert!(got >= want - 1e-9, "face: ours {got}, parry {want}");
+                "face"
+            };
+            assert!(
+                got <= want.max(0.0) + 1e-9,
+                "{kind}: ours {got}, parry {want}"
+            );
+            if want < 0.0 {
+                assert!(got >= want - 1e-9, "{kind}: ours {got}, parry {want}");
             }
             if (got - want).abs() < 1e-9 {
                 n_exact += 1;
@@ -1266,6 +1301,39 @@ mod tests {
             n_exact * 10 > 9 * (n_over + n_apart),
             "{n_exact} exact of {}",
             n_over + n_apart
+        );
+    }
+
+    #[test]
+    fn a_vertex_just_beyond_the_reference_face_is_a_point() {
+        // a cube (circumscribed radius 1, half side h) under an octahedron whose lowest
+        // vertex is ε over the cube's top plane and δ beyond its edge: the best axis is the
+        // top face's normal, the bodies are √(ε² + δ²) apart (vertex to edge), and the
+        // octahedron's face clipped to the top face is ε + δ above it at the edge. The vertex
+        // itself is a point: the pair's gap is ε, no more than the distance
+        let h = 1.0 / 3f64.sqrt();
+        let (eps, delta) = (0.01, 0.003);
+        let d = V3::new(h + delta, 0.0, h + eps + 1.0);
+        let (cube, octa) = (Shape::cube(), Shape::octahedron());
+        let m = pair(&cube, id(), &octa, id(), d, 0.05).expect("a contact");
+        assert_eq!(
+            m.points[0].feature >> 30,
+            0,
+            "the cube's face is the reference"
+        );
+        let got = m
+            .points()
+            .iter()
+            .map(|p| p.gap)
+            .fold(f64::INFINITY, f64::min);
+        let dist = parry_gap(&cube, &id(), &octa, &id(), d);
+        assert!(
+            (dist - (eps * eps + delta * delta).sqrt()).abs() < 1e-9,
+            "{dist}"
+        );
+        assert!(
+            (got - eps).abs() < 1e-12,
+            "the pair's gap {got}, the distance {dist}"
         );
     }
 
