@@ -447,6 +447,24 @@ fn polygon(v: &[V3], ids: &[u32], n: &V3) -> Vec<u32> {
     hull.iter().map(|q| q.2).collect()
 }
 
+/// The state files' shape table (`io::h5`) of `shapes` (here: the files' layer sits below the
+/// geometry's).
+impl crate::io::h5::ShapeTable {
+    /// The table of `shapes`.
+    pub fn of(shapes: &[Shape]) -> crate::io::h5::ShapeTable {
+        crate::io::h5::ShapeTable {
+            vertices: shapes
+                .iter()
+                .map(|s| s.vertices.iter().map(|&v| v.into()).collect())
+                .collect(),
+            faces: shapes
+                .iter()
+                .map(|s| (0..s.n_faces()).map(|k| s.face(k).to_vec()).collect())
+                .collect(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

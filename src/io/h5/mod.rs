@@ -320,20 +320,6 @@ impl ShapeTable {
         }
         six / 6.0
     }
-
-    /// The table of `shapes`.
-    pub fn of(shapes: &[crate::geometry::polyhedron::Shape]) -> ShapeTable {
-        ShapeTable {
-            vertices: shapes
-                .iter()
-                .map(|s| s.vertices.iter().map(|&v| v.into()).collect())
-                .collect(),
-            faces: shapes
-                .iter()
-                .map(|s| (0..s.n_faces()).map(|k| s.face(k).to_vec()).collect())
-                .collect(),
-        }
-    }
 }
 
 /// Which driver writes the file.
