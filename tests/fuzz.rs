@@ -286,6 +286,7 @@ const KEYS: &[&str] = &[
     "wall_mass",
     "wall_overshoot",
     "max_halvings",
+    "max_redetections",
     "kind",
     "name",
     "pressure",

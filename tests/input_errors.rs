@@ -411,6 +411,14 @@ fn cd_halvings_and_wall_overshoot_out_of_range() {
         },
     );
     refused(
+        "cd_max_redetections_big.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd.max_redetections"),
+            says: &["must be an integer in [0, 20]", "got 21"],
+        },
+    );
+    refused(
         "cd_wall_overshoot_zero.in",
         Expect {
             line: Some(17),

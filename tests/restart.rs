@@ -245,6 +245,48 @@ fn cd_restart_on_the_same_rank_count_gives_the_same_bits() {
 }
 
 #[test]
+fn cd_polyhedra_restart_on_the_same_rank_count_gives_the_same_bits() {
+    let dir = tempfile::tempdir().unwrap();
+    // quick S3 with 120 polyhedra, 90 steps of its collapse (moving, turning, in contact)
+    let s3 = std::fs::read_to_string(root().join("inputs/quick/s3.in")).unwrap();
+    assert!(s3.contains("count = 500\n") && s3.contains("max_steps = 20000\n"));
+    let base = write_input(
+        dir.path(),
+        "s3s.in",
+        &s3.replace("count = 500\n", "count = 120\n")
+            .replace("max_steps = 20000\n", "max_steps = 90\n"),
+    );
+    let input = with_checkpoints(dir.path(), "s3ck.in", &base, 30);
+    let a = dir.path().join("a");
+    ok(&granmpi_with(2, &input, &a, &[]), "uninterrupted");
+    let ks = kept(&a);
+    let (step, ck) = ks
+        .iter()
+        .find(|(s, _)| *s == 60)
+        .cloned()
+        .unwrap_or_else(|| panic!("no checkpoint at step 60: {ks:?}"));
+    // the checkpoint holds the orientations and shape indices, and they turned
+    let t = h5::read_table(&ck, granmpi::cd::checkpoint::PARTICLES).unwrap();
+    let q = t.u64s("orientation", 4).unwrap();
+    assert_eq!(t.u64s("shape", 1).unwrap().len(), 120);
+    let first = h5::read_table(&ks[0].1, granmpi::cd::checkpoint::PARTICLES).unwrap();
+    assert_ne!(q, first.u64s("orientation", 4).unwrap(), "nothing turned");
+    let b = dir.path().join("b");
+    let log = ok(
+        &granmpi_with(2, &input, &b, &["--restart", ck.to_str().unwrap()]),
+        "restarted",
+    );
+    assert!(log.contains(&format!("at step {step}")), "{log}");
+    assert!(log.contains("on its number of ranks"), "{log}");
+    assert_same(&a.join("final.h5"), &b.join("final.h5"));
+    assert_eq!(
+        std::fs::read_to_string(a.join("cd-steps-1.csv")).unwrap(),
+        std::fs::read_to_string(b.join("cd-steps-1.csv")).unwrap(),
+        "cd-steps-1.csv differs"
+    );
+}
+
+#[test]
 fn a_signal_stops_a_two_rank_run_with_a_checkpoint_and_the_restart_ends_the_same() {
     let dir = tempfile::tempdir().unwrap();
     let input = small(dir.path(), "s5", 300);

@@ -67,6 +67,7 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
     cd.wall_max_speed = scene.max_wall_speed.unwrap_or(f64::INFINITY);
     cd.wall_overshoot = s.wall_overshoot;
     cd.max_halvings = s.max_halvings;
+    cd.max_redetections = s.max_redetections;
     cd
 }
 
@@ -144,8 +145,8 @@ fn print_check(scene: &Scene, cd: &Cd) {
         s.criterion, s.tolerance, s.max_sweeps, s.check_every, s.exchange_every, s.order
     );
     println!(
-        "wall mass        {:.6e} kg, largest speed under the pressure {:.4e} m/s and {} steps of its push p A dt / M; a step whose solve reaches the sweep cap is halved up to {} time(s)",
-        cd.wall_mass, cd.wall_max_speed, cd.wall_overshoot, cd.max_halvings
+        "wall mass        {:.6e} kg, largest speed under the pressure {:.4e} m/s and {} steps of its push p A dt / M; a step whose solve reaches the sweep cap is halved up to {} time(s); one whose solve moves a body faster than its detection allowed for is detected again up to {} time(s)",
+        cd.wall_mass, cd.wall_max_speed, cd.wall_overshoot, cd.max_halvings, cd.max_redetections
     );
     for (k, st) in scene.stages.iter().enumerate() {
         let extra = match &st.kind {
@@ -180,21 +181,6 @@ pub fn run(
     let root = comm.rank() == 0;
     let mut cd = prepare(scene, particles, sbox);
     let mut progress = None;
-    if restart.is_some() && scene.shape.is_polyhedra() {
-        // (a checkpoint holds the orientations, but its particle table is read back with a
-        // sphere's mass and inertia: not resumed until that is done and tested)
-        return report((
-            exit::BAD_INPUT,
-            root.then(|| {
-                crate::config::InputError::new(
-                    &scene.path,
-                    "shape.kind",
-                    "a run of polyhedra cannot be resumed from a checkpoint yet; allowed: run it from the start",
-                )
-                .to_string()
-            }),
-        ));
-    }
     if let Some(r) = &restart {
         use crate::cd::checkpoint as cc;
         let resumed = (|| -> Result<_, String> {

@@ -40,6 +40,9 @@ impl Cd {
         let p = &self.p;
         let mut t = particle_table(PARTICLES, p, n, false);
         t.col("rank", 1, Column::U64(vec![comm.rank() as u64; n]));
+        // (what the next step's balance weighs each particle by: it counts the contacts,
+        // and those with no impulse are not in the checkpoint)
+        t.col("work", 1, Column::U64(self.work()));
         let mut tables = vec![t];
         let (mut keys, mut features, mut r) = (Vec::new(), Vec::new(), Vec::new());
         for (k, x) in self.warm_start() {
@@ -161,6 +164,7 @@ impl Cd {
             max_overlap: f64::from_bits(l[7]),
             // (the step's row in the stage record has its substeps)
             substeps: 1,
+            detections: 1,
             unbalanced: f64::from_bits(l[8]),
         };
         let same = s("ranks", 1)?[0] == comm.size() as u64;
@@ -170,6 +174,17 @@ impl Cd {
         };
         // the particles (this rank's, in its order, or every one)
         let p = read_particle_table(particles, false, |k| mine(particles, k))?;
+        let work = particles.u64s("work", 1)?;
+        let work: Vec<u64> = (0..particles.rows)
+            .filter(|&k| mine(particles, k).unwrap_or(false))
+            .map(|k| work[k])
+            .collect();
+        if let Some(k) = work.iter().position(|&w| w == 0) {
+            return Err(format!(
+                "row {k} of /{} has work 0 (at least 1: the particle itself)",
+                particles.name
+            ));
+        }
         let ids = contacts.u64s("ids", 2)?;
         let features = contacts.u64s("feature", 1)?;
         let imp = contacts.u64s("impulse", 3)?;
@@ -186,7 +201,30 @@ impl Cd {
         carried.dedup_by_key(|e| e.0);
         self.resumed = Some(carried);
         self.contacts = Default::default();
-        self.p = p;
+        if let Some(shapes) = self.shapes.clone() {
+            // polyhedra: the orientations and shape indices are the table's, the masses and
+            // inertias the shapes' (the table derives a sphere's)
+            use crate::particles::Optional;
+            if !p.has(Optional::Orientation) || !p.has(Optional::Shape) {
+                return Err(format!(
+                    "/{} has no orientation or no shape column, and this input's particles are polyhedra",
+                    particles.name
+                ));
+            }
+            if let Some(i) = (0..p.len()).find(|&i| p.shape[i] as usize >= shapes.len()) {
+                return Err(format!(
+                    "particle {} of /{} has shape {}, and this input has {} shapes",
+                    p.id[i],
+                    particles.name,
+                    p.shape[i],
+                    shapes.len()
+                ));
+            }
+            self.p = p;
+            self.set_shapes(shapes);
+        } else {
+            self.p = p;
+        }
         self.halo = Default::default();
         self.halo.n_own = self.p.len();
         if same {
@@ -198,6 +236,7 @@ impl Cd {
                     comm.size()
                 ));
             }
+            self.resumed_work = Some(work);
             let b = s("balance", 3)?;
             self.restore_balance(d, b[0], f64::from_bits(b[1]), f64::from_bits(b[2]), comm);
         } else {

@@ -94,6 +94,9 @@ pub struct StepReport {
     /// Steps of the scheme the step was made of: 1, or more when a solve that reached the
     /// sweep cap was redone as two steps of half the time step ([`Cd::max_halvings`]).
     pub substeps: u32,
+    /// Detections the step took: 1, or more when a solve moved a body faster than the
+    /// detection's alert assumed and the step was detected again ([`Cd::max_redetections`]).
+    pub detections: u32,
     /// Mean |net force| on a particle over the step, `m |v⁺ − v⁻| / dt` (contact forces and
     /// gravity together: zero for a particle at rest), over the mean |contact force|.
     pub unbalanced: f64,
@@ -113,6 +116,7 @@ impl Default for StepReport {
             active_pairs: 0,
             max_overlap: 0.0,
             substeps: 1,
+            detections: 1,
             unbalanced: 0.0,
         }
     }
@@ -131,6 +135,19 @@ pub struct CdTimers {
     pub sweeps: u64,
     /// Contact-iterations done on this rank (contacts × sweeps, summed over the steps).
     pub contact_iterations: u64,
+    /// Solves rejected because they moved a body faster than their detection allowed for.
+    pub redetections: u64,
+}
+
+/// What became of one Moreau–Jean step ([`Cd::substep`]).
+enum Outcome {
+    /// The bodies moved: the step is done.
+    Moved,
+    /// The solve reached the sweep cap; nothing moved.
+    Capped,
+    /// The solve moved a body at this speed (m/s), faster than the detection allowed for;
+    /// nothing moved.
+    TooFast(f64),
 }
 
 crate::system::engine_state! {
@@ -170,6 +187,9 @@ pub struct Cd {
     pub contacts: ContactSet,
     /// The impulses a resumed checkpoint gives the first step's warm start, by key.
     pub(crate) resumed: Option<Vec<(Key, [f64; 3])>>,
+    /// The work of each owned particle a resumed checkpoint gives the first step's balance
+    /// ([`Cd::work`]; the contacts it is counted on are not in the checkpoint).
+    pub(crate) resumed_work: Option<Vec<u64>>,
     /// The walls.
     pub walls: Walls,
     /// Mass of a stress-controlled wall, kg.
@@ -184,6 +204,15 @@ pub struct Cd {
     /// Times a step whose solve reaches the sweep cap is redone as two steps of half its
     /// time step (0: the step is kept, not converged).
     pub max_halvings: u32,
+    /// Times a step is detected again when its solve moved a body faster than the speed
+    /// its alert distance allowed for (0: the step is kept as it is).
+    pub max_redetections: u32,
+    /// The speed this step's detection allowed for, m/s: the largest over the bodies
+    /// (translation plus rotation times the circumscribed radius) and the walls.
+    speed_bound: f64,
+    /// The least speed the next detection allows for, m/s: what the rejected solve of the
+    /// step reached (0 otherwise).
+    speed_floor: f64,
     /// The smallest diameter of all ranks' particles, m (the log's unit of overlaps).
     pub d_min: f64,
     /// Largest interpenetration a stage may reach at any step, over `d_min`.
@@ -219,7 +248,7 @@ pub struct Cd {
     found_points: Vec<(Key, Point)>,
     /// The scene's shapes, by the particles' `shape` column (None: spheres). Every rank
     /// holds the whole table; particles carry their shape's index.
-    shapes: Option<std::sync::Arc<Vec<Shape>>>,
+    pub(super) shapes: Option<std::sync::Arc<Vec<Shape>>>,
     /// Each particle's shape placed for the step (polyhedra; owned and ghosts).
     placed: Vec<Placed>,
     /// Each particle's inverse inertia tensor in the lab frame for the step (polyhedra).
@@ -350,11 +379,15 @@ impl Cd {
             params,
             contacts: ContactSet::default(),
             resumed: None,
+            resumed_work: None,
             walls: Walls::fixed(&sbox),
             wall_mass: 0.0,
             wall_max_speed: f64::INFINITY,
             wall_overshoot: f64::INFINITY,
             max_halvings: 0,
+            max_redetections: 0,
+            speed_bound: 0.0,
+            speed_floor: 0.0,
             d_min: 0.0,
             max_interpenetration: f64::INFINITY,
             step: 0,
@@ -420,6 +453,16 @@ impl Cd {
     fn principal(&self, shapes: &[Shape], i: usize) -> V3 {
         let p = &self.p;
         shapes[p.shape[i] as usize].inertia * (p.density[i] * p.radius[i].powi(5))
+    }
+
+    /// The work of each owned particle, what the balance weighs it by: 1 plus the contacts
+    /// of the last step it is the first body of.
+    pub fn work(&self) -> Vec<u64> {
+        let mut work = vec![1u64; self.n_own()];
+        for (_, c, _) in self.contacts.iter() {
+            work[c.a() as usize] += 1;
+        }
+        work
     }
 
     /// Number of particles this rank owns (they come first; ghosts follow).
@@ -533,10 +576,10 @@ impl Cd {
             .map(|(k, r)| ((k.0, k.1), Impulse::new(k.2, r)))
             .collect();
         if size > 1 {
-            let mut work = vec![1u64; n_own];
-            for (_, c, _) in self.contacts.iter() {
-                work[c.a() as usize] += 1;
-            }
+            let work = match self.resumed_work.take() {
+                Some(w) => w,
+                None => self.work(),
+            };
             self.imbalance = decomp::imbalance(work.iter().sum(), comm);
             // (and only when it has grown 2% beyond what the last balance reached: an
             // imbalance the bisection cannot beat does not re-balance every step)
@@ -587,7 +630,8 @@ impl Cd {
             .fold(0.0f64, f64::max)
             .max(wall_speed)
             + self.params.gravity.norm() * dt;
-        let vmax = comm.max_f64(vmax);
+        let vmax = comm.max_f64(vmax).max(self.speed_floor);
+        self.speed_bound = vmax;
         let alert = self.params.alert + 2.0 * vmax * dt;
         let cutoff = 2.0 * self.rmax + alert;
         neighbor::check_periodic_box(&self.sbox, cutoff).map_err(|e| StepError::Grid(e.0))?;
@@ -735,12 +779,7 @@ impl Cd {
             };
             // what the two bodies can move relative to each other in the step: twice it
             // is the margin of the axes guarded besides the best one (poly_poly)
-            let dt = self.params.dt;
-            let motion = ((p.v[b] - p.v[a]).norm()
-                + p.w[a].norm() * p.radius[a]
-                + p.w[b].norm() * p.radius[b]
-                + self.params.gravity.norm() * dt)
-                * dt;
+            let motion = self.pair_motion(a, b);
             poly_poly::contact_guarded(
                 &shapes[p.shape[lo] as usize],
                 &self.placed[lo],
@@ -814,6 +853,18 @@ impl Cd {
         }
     }
 
+    /// What bodies `a` and `b` (polyhedra) can move relative to each other in the step on
+    /// the velocities at its start, m: `dt (|v_b − v_a| + |ω_a| r_a + |ω_b| r_b + |g| dt)`.
+    fn pair_motion(&self, a: usize, b: usize) -> f64 {
+        let p = &self.p;
+        let dt = self.params.dt;
+        ((p.v[b] - p.v[a]).norm()
+            + p.w[a].norm() * p.radius[a]
+            + p.w[b].norm() * p.radius[b]
+            + self.params.gravity.norm() * dt)
+            * dt
+    }
+
     /// Who sweeps each body this step: for each particle here (owned and ghosts), the
     /// number of its copies over all ranks whose contacts the sweeps visit
     /// ([`Bodies::copies`]), and for each wall the number of ranks that have contacts on it
@@ -877,9 +928,35 @@ impl Cd {
         halvings: u32,
     ) -> Result<StepReport, StepError> {
         self.params.dt = dt;
-        let (first, moved) = self.substep(comm, halvings > 0)?;
-        if moved {
-            return Ok(first);
+        let mut sweeps = 0;
+        let mut detections = 1;
+        let first = loop {
+            let left = self.max_redetections + 1 - detections;
+            let (rep, outcome) = self.substep(comm, halvings > 0, left > 0)?;
+            sweeps += rep.solve.sweeps;
+            match outcome {
+                Outcome::TooFast(v) => {
+                    // detected again on the same positions, with the alert the solve's
+                    // speeds call for, warm-started by the rejected solve's impulses
+                    self.speed_floor = v;
+                    detections += 1;
+                }
+                _ => {
+                    self.speed_floor = 0.0;
+                    break (rep, outcome);
+                }
+            }
+        };
+        let (first, outcome) = first;
+        if let Outcome::Moved = outcome {
+            return Ok(StepReport {
+                solve: Report {
+                    sweeps,
+                    ..first.solve
+                },
+                detections,
+                ..first
+            });
         }
         // the solve reached the cap: nothing has moved; its impulses, for half the step,
         // are the warm start of the first half
@@ -890,24 +967,28 @@ impl Cd {
         self.contacts.scale_impulses(2.0);
         Ok(StepReport {
             solve: Report {
-                sweeps: first.solve.sweeps + a.solve.sweeps + b.solve.sweeps,
+                sweeps: sweeps + a.solve.sweeps + b.solve.sweeps,
                 converged: a.solve.converged && b.solve.converged,
                 ..b.solve
             },
             max_overlap: a.max_overlap.max(b.max_overlap),
             substeps: a.substeps + b.substeps,
+            detections: detections + a.detections + b.detections,
             ..b
         })
     }
 
-    /// One Moreau–Jean step of `params.dt`; when `may_reject` and the solve reaches the
-    /// sweep cap, nothing moves (the report says how far the solve got, and false).
-    /// Collective: every rank takes the same branch (the criterion is global).
+    /// One Moreau–Jean step of `params.dt`; nothing moves when `may_reject` and the solve
+    /// reaches the sweep cap, or when `may_redetect` and the solve moved a body faster than
+    /// the detection allowed for (a pair beyond the alert distance could then have met
+    /// unseen); the report says how far the solve got. Collective: every rank takes the
+    /// same branch (the criteria are global).
     fn substep(
         &mut self,
         comm: &dyn Comm,
         may_reject: bool,
-    ) -> Result<(StepReport, bool), StepError> {
+        may_redetect: bool,
+    ) -> Result<(StepReport, Outcome), StepError> {
         let t = Instant::now();
         let (dt, theta) = (self.params.dt, self.params.theta);
         self.detect(comm)?;
@@ -997,7 +1078,36 @@ impl Cd {
                 solve,
                 ..StepReport::default()
             };
-            return Ok((rep, false));
+            return Ok((rep, Outcome::Capped));
+        }
+        if may_redetect {
+            // how far a body's points move in the step: the θ-mean translation, plus, for a
+            // polyhedron, the θ-mean rotation times its circumscribed radius (a sphere's
+            // gaps do not turn with it); a wall's θ-mean speed
+            let mut v = 0.0f64;
+            for i in 0..n_own {
+                let mut s = (vel.v[i] * theta + v_old[i] * (1.0 - theta)).norm();
+                if let Some(w_old) = &w_old {
+                    s += (vel.w[i] * theta + w_old[i] * (1.0 - theta)).norm() * self.p.radius[i];
+                }
+                v = v.max(s);
+            }
+            for w in 0..6 {
+                v = v.max((vel.wall[w] * theta + self.walls.vel[w] * (1.0 - theta)).abs());
+            }
+            // a pair that is no contact is at least `alert + 2 speed_bound dt` apart, and
+            // closes by at most `2 v dt`: it can have met unseen only when v exceeds the
+            // bound by more than `alert / 2dt`
+            let v = comm.max_f64(v);
+            if v > self.speed_bound + 0.5 * self.params.alert / dt {
+                self.timers.solve += t.elapsed();
+                self.timers.redetections += 1;
+                let rep = StepReport {
+                    solve,
+                    ..StepReport::default()
+                };
+                return Ok((rep, Outcome::TooFast(v)));
+            }
         }
         // global sums: [0] net forces m (v⁺ − v⁻) / dt (contacts and gravity together: zero
         // at rest), [1] contact forces |r| / dt, [2] active contacts, [3] of which pairs,
@@ -1061,6 +1171,7 @@ impl Cd {
             active_pairs: all[3] as u64,
             max_overlap: comm.max_f64(self.max_overlap()),
             substeps: 1,
+            detections: 1,
             unbalanced: if mean_f > 0.0 {
                 all[0] / n / mean_f
             } else if all[0] == 0.0 {
@@ -1070,7 +1181,7 @@ impl Cd {
             },
         };
         self.timers.solve += t.elapsed();
-        Ok((rep, true))
+        Ok((rep, Outcome::Moved))
     }
 
     /// Largest overlap now over this rank's contacts (they include every pair that could
@@ -1297,6 +1408,49 @@ mod tests {
             assert!((x - y).norm() < 1e-12, "drift {}", (x - y).norm());
         }
         assert!(cd.max_overlap() < 1e-12);
+    }
+
+    #[test]
+    fn a_sphere_the_solve_makes_faster_than_the_alert_allowed_for_is_detected_again() {
+        // spheres 1 and 2 at rest overlap by δ and are pushed apart within the step (no
+        // cap): each leaves at δ / 2dt, and sphere 3, at rest 3 alert distances from sphere
+        // 2 on the same line, is no contact at detection; kept as it is, the step takes 2
+        // into 3 by about δ/2 − 3 alert; detected again with the solve's speed, 3 is a contact
+        let (r, alert) = (1e-3, 1e-6);
+        let delta = 2e-5;
+        let sbox = walled([1e-2, 1e-2, 1e-2]);
+        let y = 5e-3;
+        let x = [
+            V3::new(3e-3, y, y),
+            V3::new(3e-3 + 2.0 * r - delta, y, y),
+            V3::new(3e-3 + 4.0 * r - delta + 3.0 * alert, y, y),
+        ];
+        let run = |redetections: u32| {
+            let mut p = Particles::default();
+            for (k, x) in x.iter().enumerate() {
+                p.push(k as u64 + 1, r, 2600.0, *x);
+            }
+            let mut pa = params(1e-4);
+            (pa.alert, pa.push_out, pa.gravity) = (alert, 1.0, V3::zeros());
+            let mut cd = Cd::new(p, sbox, pa);
+            cd.max_redetections = redetections;
+            let rep = cd.step(&crate::domain::Serial).unwrap();
+            assert!(rep.solve.converged, "{rep:?}");
+            let gap = (cd.p.x[2] - cd.p.x[1]).norm() - 2.0 * r;
+            (rep, gap, cd.timers.redetections)
+        };
+        let (kept, gap0, n0) = run(0);
+        assert_eq!((kept.detections, n0), (1, 0));
+        assert!(
+            gap0 < -0.5 * (0.5 * delta - 3.0 * alert),
+            "kept: gap {gap0:e}"
+        );
+        // (with 3 in the chain, 1 leaves at 2δ/3dt, faster than the first solve's δ/2dt: a
+        // third detection)
+        let (again, gap1, n1) = run(3);
+        assert!((2..=4).contains(&again.detections), "{again:?}");
+        assert_eq!(n1, again.detections as u64 - 1);
+        assert!(gap1 > -1e-12, "detected again: gap {gap1:e}");
     }
 
     /// Polyhedra of the one shape `s` at `x` (ids from 1), radius r, density 2600, turned

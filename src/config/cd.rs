@@ -31,6 +31,9 @@ pub struct CdSettings {
     pub wall_overshoot: f64,
     /// Times a step that reaches the sweep cap is redone as two half steps.
     pub max_halvings: u32,
+    /// Times a step whose solve moved a body faster than its detection allowed for is
+    /// detected and solved again.
+    pub max_redetections: u32,
 }
 
 /// The `[cd]` table: required with method = "cd", refused otherwise, and the MD-only
@@ -177,6 +180,13 @@ pub(super) fn cd_settings(
             format!("must be an integer in [0, 20] (a step is halved at most that many times, down to dt / 2^20), got {max_halvings}"),
         ));
     }
+    let max_redetections = t.max_redetections.unwrap_or(3);
+    if max_redetections > 20 {
+        return Err(c.err(
+            "cd.max_redetections",
+            format!("must be an integer in [0, 20] (how many times a step may be detected again), got {max_redetections}"),
+        ));
+    }
     Ok(Some(CdSettings {
         dt,
         theta,
@@ -189,5 +199,6 @@ pub(super) fn cd_settings(
         wall_mass,
         wall_overshoot,
         max_halvings: max_halvings as u32,
+        max_redetections: max_redetections as u32,
     }))
 }

@@ -305,6 +305,9 @@ pub struct CdIn {
     /// Times a step whose solve reaches `max_sweeps` is redone as two steps of half the
     /// time step (default 3: down to dt / 8).
     pub max_halvings: Option<u64>,
+    /// Times a step whose solve moved a body faster than its detection's alert distance
+    /// allowed for is detected and solved again (default 3).
+    pub max_redetections: Option<u64>,
 }
 
 /// One `[[stage]]` of the protocol.

@@ -250,20 +250,22 @@ const FACE_TOLERANCE: f64 = 1e-4;
 /// The contact points of polyhedron a (shape `sa` placed as `pa`, centre `xa`) with
 /// polyhedron b (`sb`, `pb`) whose centre is at `xa + d` (`d` its periodic image's offset),
 /// when they are closer than `alert` (m), `ra`, `rb` their circumscribed radii: the
-/// manifold of the best axis, and, when that axis is an edge pair, besides it those of
-/// the other axes whose separation is within `margin` of the best one's (m), at most
-/// `MAX_GUARDS` of them, the closest first, into `out` (the best first; empty: no contact).
+/// manifold of the best axis, and besides it those of the other axes whose separation is
+/// within `margin` of the best one's (m), at most `MAX_GUARDS` of them, the closest first,
+/// into `out` (the best first; empty: no contact).
 ///
-/// Why: a manifold constrains its own features. When the bodies turn, the best axis can
-/// stop being a face of the Minkowski difference within the step (two edges whose crossing
-/// slides off an end), and the axis that takes over was not constrained: the overlap along
-/// it grows by up to what the bodies move relative to each other in the step, unseen by the
-/// step's solve. Its separation differs from the best one's by at most twice that motion,
-/// so the caller's `margin` is twice the pair's relative motion over the step: the axes
-/// that can become the best within the step are constrained too. A face normal never
-/// stops being a face of the Minkowski difference, so a face's manifold needs no guards
-/// (measured: on the random pairs of the tests, the overlaps the best axis alone missed
-/// were all of edge pairs). A pair at rest has a margin near 0 and one manifold.
+/// Why: a manifold constrains its own features. When the bodies move, the axis that is the
+/// best at the end of the step can be another one than at its start, and its features had
+/// no points: the overlap along it grows by up to what the bodies move relative to each
+/// other in the step, unseen by the step's solve. For an edge pair, the crossing of two
+/// edges slides off an end; for a face, a vertex of the other body just beyond a side of
+/// the reference face goes round to the neighbouring face (the clipped incident face holds
+/// only the points over the reference face). The axis that takes over has a separation
+/// within twice that motion of the best one's, so the caller's `margin` is twice the pair's
+/// relative motion over the step: the axes that can become the best within the step are
+/// constrained too. Measured on random pairs (tests): of the overlaps a motion of 0.02 rad
+/// and 0.04 r makes, the face alone missed 32 in 650 face pairs, the guarded axes none. A
+/// pair at rest has a margin near 0 and one manifold.
 #[allow(clippy::too_many_arguments)]
 pub fn contact_guarded(
     sa: &Shape,
@@ -296,10 +298,7 @@ pub fn contact_guarded(
         return;
     };
     out.push(m);
-    // a face normal is always a face of the Minkowski difference: its separation after the
-    // step is what its points predict, and the pair's is no less; only an edge pair's axis
-    // can stop being one
-    if margin <= 0.0 || !matches!(best, Axis::Edge(..)) {
+    if margin <= 0.0 {
         return;
     }
     let floor = best.sep() - margin;
@@ -1156,19 +1155,24 @@ mod tests {
         assert!(share < 0.5, "{share} of the edges left by the cut");
     }
 
-    #[test]
-    fn the_guarded_axes_foresee_the_overlap_a_small_motion_makes() {
-        // random pairs near touch, then b turned by 0.02 rad and moved by 0.005 (radius 1):
-        // the overlap after the motion (parry's) deeper than every point's first-order
-        // prediction (with b's material velocity at the point) beyond the second-order
-        // tolerance is unforeseen; the guarded axes (twice the motion) foresee most of what
-        // the best axis alone does not
+    /// 1,500 random pairs near touch (from `seed`), then b turned by `turn` rad and moved by
+    /// `shift` (radius 1): how many pairs were counted (with `faces_only`, those whose best
+    /// axis is a face), and for the best axis alone and with the guards of twice the motion,
+    /// how many overlaps after the motion (parry's) are deeper than every point's first-order
+    /// prediction (with b's material velocity at the point) beyond the second-order
+    /// tolerance, and the deepest of them.
+    fn unforeseen_overlaps(
+        seed: u64,
+        turn: f64,
+        shift: f64,
+        alert: f64,
+        faces_only: bool,
+    ) -> (usize, [usize; 2], [f64; 2]) {
         use rand::{RngExt, SeedableRng};
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
         let shapes = six_shapes();
-        let (turn, shift) = (0.02, 0.005);
         let margin = 2.0 * (turn + shift);
-        let mut unforeseen = [0usize; 2];
+        let (mut counted, mut unforeseen) = (0usize, [0usize; 2]);
         let mut deeper = [0.0f64; 2];
         let mut scratch = Scratch::default();
         let mut out = Vec::new();
@@ -1180,8 +1184,8 @@ mod tests {
                 centred(&mut rng).normalize() * shift,
             );
             let (qb2, d2) = (Quat::from_scaled_axis(w) * qb, d + t);
-            let after = parry_gap(&shapes[i], &qa, &shapes[j], &qb2, d2);
             let (pa, pb) = (placed(&shapes[i], 1.0, qa), placed(&shapes[j], 1.0, qb));
+            let mut after = None;
             for (k, m) in [0.0, margin].into_iter().enumerate() {
                 contact_guarded(
                     &shapes[i],
@@ -1192,11 +1196,18 @@ mod tests {
                     &pb,
                     d,
                     1.0,
-                    0.2,
+                    alert,
                     m,
                     &mut scratch,
                     &mut out,
                 );
+                if faces_only && (out.is_empty() || out[0].points[0].feature >> 30 == 2) {
+                    break;
+                }
+                let after = *after.get_or_insert_with(|| {
+                    counted += 1;
+                    parry_gap(&shapes[i], &qa, &shapes[j], &qb2, d2)
+                });
                 let predicted = out
                     .iter()
                     .flat_map(|m| m.points().iter())
@@ -1209,6 +1220,18 @@ mod tests {
                 }
             }
         }
+        (counted, unforeseen, deeper)
+    }
+
+    #[test]
+    fn the_guarded_axes_foresee_the_overlap_a_small_motion_makes() {
+        // random pairs near touch, then b turned by 0.02 rad and moved by 0.005 (radius 1):
+        // the overlap after the motion (parry's) deeper than every point's first-order
+        // prediction (with b's material velocity at the point) beyond the second-order
+        // tolerance is unforeseen; the guarded axes (twice the motion) foresee most of what
+        // the best axis alone does not
+        let (turn, shift) = (0.02, 0.005);
+        let (_, unforeseen, deeper) = unforeseen_overlaps(11, turn, shift, 0.2, false);
         eprintln!(
             "unforeseen overlaps: best axis {} (deepest {:.2e}), guarded {} (deepest {:.2e})",
             unforeseen[0], deeper[0], unforeseen[1], deeper[1]
@@ -1223,6 +1246,7 @@ mod tests {
         let c = Shape::cube();
         let p = placed(&c, 1.0, id());
         let d = V3::new(0.1, 0.0, 2.0 * h() - 1e-4);
+        let (mut scratch, mut out) = (Scratch::default(), Vec::new());
         contact_guarded(
             &c,
             &p,
@@ -1239,6 +1263,26 @@ mod tests {
         );
         let n: usize = out.iter().map(|m| m.len).sum();
         assert_eq!((out[0].len, n), (4, 4));
+    }
+
+    #[test]
+    fn a_face_axis_is_guarded_too() {
+        // random pairs near touch whose best axis is a face, then b turned by 0.02 rad and
+        // moved by 0.04 (radius 1: quick S3's collapse, 0.1 m/s and 100 rad/s over a step
+        // of 2e-4 s at r = 5e-4 m): a vertex of b beyond a side of the reference face can
+        // go round to the neighbouring face, and the clipped points of the reference face
+        // do not foresee it; the guards of the face axes within twice the motion do
+        let (faces, unforeseen, deeper) = unforeseen_overlaps(12, 0.02, 0.04, 0.4, true);
+        eprintln!(
+            "{faces} face pairs; unforeseen overlaps: the face alone {} (deepest {:.2e}), guarded {} (deepest {:.2e})",
+            unforeseen[0], deeper[0], unforeseen[1], deeper[1]
+        );
+        assert!(faces > 300, "{faces} pairs with a face as the best axis");
+        assert!(
+            unforeseen[0] >= 10,
+            "the test makes overlaps the face alone misses: {unforeseen:?}"
+        );
+        assert_eq!(unforeseen[1], 0, "{unforeseen:?}");
     }
 
     #[test]

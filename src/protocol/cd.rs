@@ -83,14 +83,14 @@ pub struct StepTable {
 
 impl StepTable {
     const HEADER: &'static str =
-        "step,time,sweeps,converged,residual,change,contacts,active,max_overlap,stress_x,stress_y,stress_z,substeps\n";
+        "step,time,sweeps,converged,residual,change,contacts,active,max_overlap,stress_x,stress_y,stress_z,substeps,detections\n";
 
     /// A step's row; `stress`: each axis's wall stress (the mean of its two walls), Pa.
     fn push(&mut self, step: u64, time: f64, r: &StepReport, stress: [f64; 3]) {
         self.steps += 1;
         self.sweeps += r.solve.sweeps as u64;
         self.rows.push_str(&format!(
-            "{step},{time:e},{},{},{:e},{:e},{},{},{:e},{:e},{:e},{:e},{}\n",
+            "{step},{time:e},{},{},{:e},{:e},{},{},{:e},{:e},{:e},{:e},{},{}\n",
             r.solve.sweeps,
             r.solve.converged as u8,
             r.solve.residual,
@@ -101,7 +101,8 @@ impl StepTable {
             stress[0],
             stress[1],
             stress[2],
-            r.substeps
+            r.substeps,
+            r.detections
         ));
     }
 
@@ -110,6 +111,14 @@ impl StepTable {
         self.rows
             .lines()
             .filter(|l| l.split(',').nth(12).is_some_and(|f| f != "1"))
+            .count()
+    }
+
+    /// The steps that were detected again (see [`Cd::max_redetections`]).
+    fn redetected(&self) -> usize {
+        self.rows
+            .lines()
+            .filter(|l| l.split(',').nth(13).is_some_and(|f| f != "1"))
             .count()
     }
 
@@ -321,7 +330,7 @@ impl Method for Cd {
             |f| table.write(f),
         )?;
         log.line(&format!(
-            "# stage {} \"{}\": {} of {} steps converged within {} sweeps (tolerance {:.1e}), {} of them in shorter steps; {:.1} sweeps per step on average; table cd-steps-{}.csv",
+            "# stage {} \"{}\": {} of {} steps converged within {} sweeps (tolerance {:.1e}), {} of them in shorter steps, {} detected again (a body faster than the alert allowed for); {:.1} sweeps per step on average; table cd-steps-{}.csv",
             si + 1,
             stage.name,
             table.steps - table.unconverged,
@@ -329,6 +338,7 @@ impl Method for Cd {
             self.params.solver.max_sweeps,
             self.params.solver.tolerance,
             table.halved(),
+            table.redetected(),
             table.sweeps as f64 / table.steps.max(1) as f64,
             si + 1
         ));

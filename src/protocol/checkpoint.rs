@@ -26,7 +26,7 @@ use crate::io::h5::{Column, State, Table};
 use crate::system::Stats;
 
 /// Format version of the `/checkpoint` group.
-pub const FORMAT: u64 = 3;
+pub const FORMAT: u64 = 4;
 /// The progress table.
 pub const PROGRESS: &str = "checkpoint/progress";
 /// The triaxial rows so far.
