@@ -290,8 +290,8 @@ fn the_sweep_cap_is_reported_as_not_converged() {
         "{log}"
     );
     assert!(!log.contains("the step was redone"), "{log}");
-    // halved once: a capped step is redone as two or three steps, its sweeps summed (at
-    // least 2 + 2 × 1 sweeps), and named
+    // halved once: a capped step is redone as two or three steps (column substeps), its
+    // sweeps summed (at least 2 + 2 × 1 sweeps), and named
     let halved = quick_s1(
         dir.path(),
         "halved.in",
@@ -311,7 +311,7 @@ fn the_sweep_cap_is_reported_as_not_converged() {
         table_h
             .lines()
             .skip(1)
-            .any(|r| r.split(',').next_back() == Some("2")
+            .any(|r| r.split(',').nth(12) == Some("2")
                 && r.split(',').nth(2).and_then(|x| x.parse::<u32>().ok()) >= Some(4)),
         "{table_h}"
     );

@@ -779,7 +779,15 @@ impl Cd {
             };
             // what the two bodies can move relative to each other in the step: twice it
             // is the margin of the axes guarded besides the best one (poly_poly)
-            let motion = self.pair_motion(a, b);
+            // (no guards when what an axis could close unseen is within the overlap the
+            // push-out leaves alone: a pair at rest, whose tied axes, as a lattice of cubes
+            // has, would each add points)
+            let margin = 2.0 * self.pair_motion(a, b);
+            let margin = if margin < self.params.slop {
+                0.0
+            } else {
+                margin
+            };
             poly_poly::contact_guarded(
                 &shapes[p.shape[lo] as usize],
                 &self.placed[lo],
@@ -790,7 +798,7 @@ impl Cd {
                 dd,
                 p.radius[hi],
                 alert,
-                2.0 * motion,
+                margin,
                 &mut self.scratch,
                 &mut self.manifolds,
             );
