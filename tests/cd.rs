@@ -436,8 +436,8 @@ fn an_interpenetration_beyond_the_bound_ends_the_stage_not_converged() {
 fn a_lattice_of_cubes_on_a_domain_boundary_carries_its_weight_on_1_and_2_ranks() {
     // 27 cubes face to face in layers of 9, touching the walls: each face pair a degenerate
     // manifold of 4 points; on 2 ranks the middle layer sits on the boundary between the
-    // domains (4 ranks, the centre cube on a corner of 4 domains, took over 10 minutes on 2
-    // cores oversubscribed: not run here)
+    // domains (on 4 ranks, the centre cube on a corner of 4 domains, the second step's solve
+    // diverges: docs/parallel.md, "Open: polyhedra on 4 ranks"; not run here)
     let dir = tempfile::tempdir().unwrap();
     let a = 2e-3; // side
     let r = a * 3f64.sqrt() / 2.0; // circumscribed radius

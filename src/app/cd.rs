@@ -45,12 +45,9 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
     };
     let mut cd = Cd::new(particles, sbox, params);
     if let ShapeSpec::Polyhedra { seed, solid, .. } = scene.shape {
-        let shapes = scene
-            .shape
-            .shapes()
-            .expect("config checked that the shapes can be built");
+        let shapes = scene.shape.shapes();
         polyhedra(&mut cd.p, shapes.len(), seed, solid.is_some());
-        cd.set_shapes(std::sync::Arc::new(shapes));
+        cd.set_shapes(shapes);
     }
     // a layer of particles one mean diameter thick in the initial box (docs/models.md):
     // the same share of the sample's mass at every size, where the sample's mass itself

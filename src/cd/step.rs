@@ -1588,6 +1588,46 @@ mod tests {
     }
 
     #[test]
+    fn a_cube_balanced_edge_on_edge_on_a_cube_stays_with_a_vertical_force() {
+        // both turned by 45° about x: the lower one stands on an edge on the floor, the upper
+        // one on the lower one's top edge, parallel to it; both edges touch along a line, a
+        // contact whose normal no face and no edge pair's cross product gives: the pair
+        // carries the upper cube's weight straight down, and nothing moves (an unstable
+        // equilibrium, held by its symmetry)
+        let (r, h) = (1e-3, 1e-3 / 3f64.sqrt());
+        let q = crate::particles::Quat::from_axis_angle(&V3::x_axis(), std::f64::consts::FRAC_PI_4);
+        let e = 2f64.sqrt() * h; // from the centre to an edge
+        let x = [V3::new(5e-3, 5e-3, e), V3::new(5e-3, 5e-3, 3.0 * e)];
+        let mut cd = polyhedra(Shape::cube(), r, &x, &[q, q], walled([1e-2, 1e-2, 1e-2]));
+        let w = cd.p.mass[0] * 9.81;
+        for _ in 0..20 {
+            let rep = cd.step(&crate::domain::Serial).unwrap();
+            assert!(rep.solve.converged, "{rep:?}");
+        }
+        admissible(&cd);
+        let mut pair = V3::zeros();
+        for (k, c, r) in cd.contacts.iter() {
+            if c.wall().is_none() {
+                assert_eq!((k.0, k.1), (1, 2));
+                let (t1, t2) = c.tangents();
+                pair += (c.normal() * r[0] + t1 * r[1] + t2 * r[2]) / cd.params.dt;
+            }
+        }
+        // (the force on the upper body: its weight, held up)
+        assert!((pair - V3::new(0.0, 0.0, w)).norm() < 1e-4 * w, "{pair}");
+        assert!((floor_force(&cd) - 2.0 * w).abs() < 1e-4 * w);
+        // (what a solve to 1e-5 lets move in 20 steps; with the faces' normal, the upper cube
+        // slides down the lower one's face by 1e-2 r)
+        for (a, b) in cd.p.x.iter().zip(&x) {
+            assert!((a - b).norm() < 1e-6 * r, "{}", (a - b).norm());
+        }
+        for i in 0..2 {
+            let turn = cd.p.orientation[i].angle_to(&q);
+            assert!(turn < 1e-6, "{turn}");
+        }
+    }
+
+    #[test]
     fn a_tilted_cube_falls_onto_a_face_and_comes_to_rest() {
         let (r, h) = (1e-3, 1e-3 / 3f64.sqrt());
         // on one edge, 0.3 rad from its face: it tips over onto the face

@@ -24,6 +24,9 @@ pub enum ShapeSpec {
         solid: Option<Solid>,
         /// Seed of the shapes, the shape of each particle and its orientation.
         seed: u64,
+        /// The shapes, built once when the input is checked (every rank builds the same
+        /// table from the seed).
+        table: std::sync::Arc<Vec<Shape>>,
     },
 }
 
@@ -39,26 +42,11 @@ pub enum Solid {
 }
 
 impl ShapeSpec {
-    /// The table of shapes (every rank builds the same one from the seed).
-    pub fn shapes(&self) -> Result<Vec<Shape>, ShapeError> {
-        match *self {
-            ShapeSpec::Sphere => Ok(Vec::new()),
-            ShapeSpec::Polyhedra { solid: Some(s), .. } => Ok(vec![match s {
-                Solid::Cube => Shape::cube(),
-                Solid::Tetrahedron => Shape::tetrahedron(),
-                Solid::Octahedron => Shape::octahedron(),
-            }]),
-            ShapeSpec::Polyhedra {
-                vertices,
-                axes,
-                prototypes,
-                seed,
-                ..
-            } => (0..prototypes as u64)
-                .map(|k| {
-                    Shape::random(vertices, axes, seed.wrapping_mul(1_000_003).wrapping_add(k))
-                })
-                .collect(),
+    /// The table of shapes (none for spheres).
+    pub fn shapes(&self) -> std::sync::Arc<Vec<Shape>> {
+        match self {
+            ShapeSpec::Sphere => Default::default(),
+            ShapeSpec::Polyhedra { table, .. } => table.clone(),
         }
     }
 
@@ -171,25 +159,49 @@ pub(super) fn shape(
             format!("must be an integer in [1, 4096], got {prototypes}"),
         ));
     }
-    let spec = ShapeSpec::Polyhedra {
-        vertices: vertices as usize,
-        axes,
-        prototypes: if solid.is_some() {
-            1
-        } else {
-            prototypes as usize
-        },
-        solid,
-        seed: s.seed.unwrap_or(default_seed),
+    let vertices = vertices as usize;
+    let prototypes = if solid.is_some() {
+        1
+    } else {
+        prototypes as usize
     };
+    let seed = s.seed.unwrap_or(default_seed);
     // the shapes themselves: a seed that gives a degenerate hull is refused here
-    spec.shapes().map_err(|e| {
+    let table = build(vertices, axes, prototypes, solid, seed).map_err(|e| {
         c.err(
             "shape.vertices",
             format!("a random hull failed ({e}); allowed: another shape.seed or more vertices"),
         )
     })?;
-    Ok(spec)
+    Ok(ShapeSpec::Polyhedra {
+        vertices,
+        axes,
+        prototypes,
+        solid,
+        seed,
+        table: std::sync::Arc::new(table),
+    })
+}
+
+/// The table of `prototypes` random hulls of `vertices` points on the ellipsoid `axes`
+/// from `seed`, or the one `solid`.
+fn build(
+    vertices: usize,
+    axes: [f64; 3],
+    prototypes: usize,
+    solid: Option<Solid>,
+    seed: u64,
+) -> Result<Vec<Shape>, ShapeError> {
+    match solid {
+        Some(s) => Ok(vec![match s {
+            Solid::Cube => Shape::cube(),
+            Solid::Tetrahedron => Shape::tetrahedron(),
+            Solid::Octahedron => Shape::octahedron(),
+        }]),
+        None => (0..prototypes as u64)
+            .map(|k| Shape::random(vertices, axes, seed.wrapping_mul(1_000_003).wrapping_add(k)))
+            .collect(),
+    }
 }
 
 /// Refuses the first key of `[shape]` that is set, with `why`.

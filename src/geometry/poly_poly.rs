@@ -17,19 +17,23 @@
 //! plane are kept; more than 4 are reduced to 4 that span the area (the deepest, the
 //! furthest from it, then the largest triangle and the largest quadrilateral), points closer
 //! than a billionth of the size merged first. When the best axis is an edge pair, the contact
-//! is one point, between the closest points of the two edges. Each point is a CD contact of
+//! is one point, between the closest points of the two edges. Two parallel edges (whose
+//! cross product vanishes) have an axis of their own, their lines' common perpendicular
+//! (`parallel_axis`), preferred to the faces it ties with, and two points: the ends of the
+//! stretch they share. Each point is a CD contact of
 //! its own: the middle of its gap on the normal, the normal from a to b, its gap.
 //!
 //! **Kinds.** A manifold with 1 point on the face in contact is a vertex contact
 //! (vertex–face), with 2 an edge contact (edge–face; edge–edge has its own axis, one
-//! point), with 3 or 4 a face contact.
+//! point where the edges cross, two where they are parallel), with 3 or 4 a face contact.
 //!
 //! **Features.** Each point's feature id (part of its contact's key, so that the warm start
 //! finds it next step) names what made it: bits 31–30 the reference (0 a face of a, 1 a face
 //! of b, 2 an edge pair); for a face reference, bits 29–22 the face, bits 21–20 what the
 //! point is (0 a vertex of the incident body, 1 an incident edge cut by a side plane of the
 //! reference face, 2 a corner of the reference face on the incident face) and bits 19–12
-//! and 11–4 the vertex or the two edges; for an edge pair, bits 29–22 and 21–14 the edges.
+//! and 11–4 the vertex or the two edges; for an edge pair, bits 29–22 and 21–14 the edges
+//! and, for parallel edges, bits 5–4 the end of their common stretch (1, 2).
 
 use super::polyhedron::Shape;
 use super::ContactPoint;
@@ -205,7 +209,7 @@ pub struct Scratch {
     sep_b: Vec<f64>,
     /// The edge pairs of the last pair that make a face of the Minkowski difference: the
     /// two edges, the separation, the axis.
-    sep_edges: Vec<(usize, usize, f64, V3)>,
+    sep_edges: Vec<(usize, usize, f64, V3, bool)>,
     /// The reference face's side planes (a point, the inward normal, the tolerance).
     sides: Vec<(V3, V3, f64)>,
     /// The axes guarded besides the best one.
@@ -319,7 +323,13 @@ pub fn contact_guarded(
             .sep_edges
             .iter()
             .filter(|e| e.2 >= floor)
-            .map(|&(i, j, v, n)| Axis::Edge(i, j, v, n)),
+            .map(|&(i, j, v, n, par)| {
+                if par {
+                    Axis::Parallel(i, j, v, n)
+                } else {
+                    Axis::Edge(i, j, v, n)
+                }
+            }),
     );
     others.retain(|a| !a.same(&best));
     others.sort_by(|a, b| b.sep().total_cmp(&a.sep()));
@@ -370,12 +380,17 @@ enum Axis {
     FaceB(usize, f64),
     /// An edge of a, an edge of b, the axis (from a to b).
     Edge(usize, usize, f64, V3),
+    /// Two parallel edges, as `Edge`.
+    Parallel(usize, usize, f64, V3),
 }
 
 impl Axis {
     fn sep(&self) -> f64 {
         match *self {
-            Axis::FaceA(_, s) | Axis::FaceB(_, s) | Axis::Edge(_, _, s, _) => s,
+            Axis::FaceA(_, s)
+            | Axis::FaceB(_, s)
+            | Axis::Edge(_, _, s, _)
+            | Axis::Parallel(_, _, s, _) => s,
         }
     }
 
@@ -384,7 +399,8 @@ impl Axis {
             (Axis::FaceA(i, _), Axis::FaceA(j, _)) | (Axis::FaceB(i, _), Axis::FaceB(j, _)) => {
                 i == j
             }
-            (Axis::Edge(i, j, _, _), Axis::Edge(k, l, _, _)) => i == k && j == l,
+            (Axis::Edge(i, j, _, _), Axis::Edge(k, l, _, _))
+            | (Axis::Parallel(i, j, _, _), Axis::Parallel(k, l, _, _)) => i == k && j == l,
             _ => false,
         }
     }
@@ -473,7 +489,9 @@ impl Pair<'_> {
             }
         }
         scratch.sep_edges.clear();
+        let r = self.r;
         let mut edge = (0usize, 0usize, f64::NEG_INFINITY, V3::zeros());
+        let mut par = edge;
         for &ia in &scratch.live_a {
             let e = &sa.edges[ia];
             let (n1, n2) = (
@@ -493,6 +511,23 @@ impl Pair<'_> {
                 // c = −m1, d = −m2 on the Gauss map of −b
                 let cba = -m1.dot(&bxa);
                 let dba = -m2.dot(&bxa);
+                // parallel edges (both of b's normals square to a's edge): the arcs lie on
+                // one great circle, and the axis is their common perpendicular
+                let tiny = PARALLEL_EDGES * bxa.norm();
+                if cba.abs() <= tiny && dba.abs() <= tiny {
+                    let pb0 = pb.vertices[f.a as usize] + d;
+                    if let Some((s, axis)) = parallel_axis([n1, n2], [m1, m2], pa0, ua, pb0, ub, r)
+                    {
+                        if s > alert {
+                            return None;
+                        }
+                        scratch.sep_edges.push((ia, ib, s, axis, true));
+                        if s > par.2 {
+                            par = (ia, ib, s, axis);
+                        }
+                    }
+                    continue;
+                }
                 if cba * dba >= 0.0 {
                     continue;
                 }
@@ -503,8 +538,8 @@ impl Pair<'_> {
                 }
                 let mut axis = ua.cross(&ub);
                 let l = axis.norm();
-                if l < 1e-6 * ua.norm() * ub.norm() {
-                    continue; // parallel edges: the faces' axes cover them
+                if l < PARALLEL_EDGES * ua.norm() * ub.norm() {
+                    continue; // (nearly) parallel, and not both ways: not a pair
                 }
                 axis /= l;
                 if axis.dot(&pa0) < 0.0 {
@@ -514,14 +549,20 @@ impl Pair<'_> {
                 if s > alert {
                     return None;
                 }
-                scratch.sep_edges.push((ia, ib, s, axis));
+                scratch.sep_edges.push((ia, ib, s, axis, false));
                 if s > edge.2 {
                     edge = (ia, ib, s, axis);
                 }
             }
         }
-        let r = self.r;
-        Some(if edge.2 > s_face + EDGE_TOLERANCE * r {
+        Some(if par.2 > edge.2.max(s_face) - EDGE_TOLERANCE * r {
+            // two parallel edges whose common perpendicular lies in both normal cones are
+            // the closest features (their separation is the distance, no face's is more), and
+            // where the lines meet, every face of the cones' common arc ties with them: the
+            // faces would give the contact one of their normals, up to 45° off for two cubes
+            // turned edge to edge, and a normal friction cannot hold
+            Axis::Parallel(par.0, par.1, par.2, par.3)
+        } else if edge.2 > s_face + EDGE_TOLERANCE * r {
             Axis::Edge(edge.0, edge.1, edge.2, edge.3)
         } else if face_b.1 > face_a.1 + FACE_TOLERANCE * r {
             Axis::FaceB(face_b.0, face_b.1)
@@ -546,6 +587,34 @@ impl Pair<'_> {
         };
         let zero = V3::zeros();
         let (b_ref, k) = match axis {
+            Axis::Parallel(ia, ib, s, n) => {
+                // the two ends of the stretch the edges share, each a point (one where the
+                // stretch is a point)
+                let (ea, eb) = (sa.edges[ia], sb.edges[ib]);
+                let ends = common_span(
+                    pa.vertices[ea.a as usize],
+                    pa.vertices[ea.b as usize],
+                    pb.vertices[eb.a as usize] + d,
+                    pb.vertices[eb.b as usize] + d,
+                    r,
+                )?;
+                let feature = (2 << 30) | ((ia as u32) << 22) | ((ib as u32) << 14);
+                for (k, e) in ends.iter().enumerate() {
+                    m.points[k] = ContactPoint {
+                        point: xa + e,
+                        normal: n,
+                        gap: s,
+                        feature: feature | ((k as u32 + 1) << 4),
+                    };
+                }
+                m.len = if (ends[1] - ends[0]).norm() > DUPLICATE * r {
+                    2
+                } else {
+                    1
+                };
+                m.touch = Touch::Edge;
+                return Some(m);
+            }
             Axis::Edge(ia, ib, s, n) => {
                 let (ea, eb) = (sa.edges[ia], sb.edges[ib]);
                 let (p, q) = closest_on_segments(
@@ -807,6 +876,92 @@ fn span4(p: &[(V3, f64, u32)], on: &[usize], n: &V3) -> Vec<usize> {
     pick
 }
 
+/// Parallel edges' lines closer than this share of the smaller radius meet: the axis is
+/// then the middle of the normal cones' common arc, not the direction between the lines,
+/// which a solve's rounding turns at will (measured: a cube balanced edge on edge on
+/// another, its lines 1e-12 r apart after a step, lost the vertical axis to a face 45° off).
+const MEET: f64 = 1e-6;
+
+/// Edges this much off parallel (about the sine of their angle) are parallel.
+const PARALLEL_EDGES: f64 = 1e-6;
+
+/// The axis of two parallel edges, a's p0 + t·u between its faces' normals `na`, b's from
+/// q0 along ±u between `nb` (each pair less than half a turn apart), `r` the smaller radius:
+/// their common perpendicular from a to b and the separation along it, when it lies in a's
+/// normal cone and its opposite in b's, the cones share an arc wider than a millionth of a
+/// radian (narrower: the arc is one face's normal, and that face's axis is the contact) and
+/// the edges share a stretch along u (end to end, they are no edge pair). Where the lines
+/// meet (closer than [`MEET`] r), the middle of the cones' common arc; where they cross (b's
+/// edge past a's), the perpendicular's opposite, the separation negative.
+fn parallel_axis(
+    na: [V3; 2],
+    nb: [V3; 2],
+    p0: V3,
+    u: V3,
+    q0: V3,
+    v: V3,
+    r: f64,
+) -> Option<(f64, V3)> {
+    common_span(p0, p0 + u, q0, q0 + v, r)?;
+    let uh = u.normalize();
+    // angles about u, from a's first normal
+    let (e1, e2) = (na[0], uh.cross(&na[0]));
+    let angle = |x: &V3| x.dot(&e2).atan2(x.dot(&e1));
+    let ordered = |a: f64, b: f64| {
+        let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+        if hi - lo > std::f64::consts::PI {
+            (hi, lo + std::f64::consts::TAU)
+        } else {
+            (lo, hi)
+        }
+    };
+    let (a0, a1) = ordered(0.0, angle(&na[1]));
+    let (b0, b1) = ordered(angle(&-nb[0]), angle(&-nb[1]));
+    let tau = std::f64::consts::TAU;
+    let (lo, hi) = [-tau, 0.0, tau]
+        .iter()
+        .map(|k| (a0.max(b0 + k), a1.min(b1 + k)))
+        .max_by(|x, y| (x.1 - x.0).total_cmp(&(y.1 - y.0)))?;
+    if hi - lo < 1e-6 {
+        return None;
+    }
+    let w = q0 - p0;
+    let perp = w - uh * uh.dot(&w);
+    let len = perp.norm();
+    let within = |t: f64| (lo..=hi).contains(&t) || (lo..=hi).contains(&(t + tau));
+    let at = |t: f64| e1 * t.cos() + e2 * t.sin();
+    let axis = if len <= MEET * r {
+        at(0.5 * (lo + hi))
+    } else {
+        let t = perp / len;
+        if within(angle(&t)) {
+            t
+        } else if within(angle(&-t)) {
+            -t
+        } else {
+            return None;
+        }
+    };
+    Some((axis.dot(&w), axis))
+}
+
+/// Where parallel segments p0–p1 and q0–q1 share a stretch along their line (longer than a
+/// billionth of `r`): its two ends on the first, each moved half way to the second's line
+/// (the middle between the lines); None otherwise.
+fn common_span(p0: V3, p1: V3, q0: V3, q1: V3, r: f64) -> Option<[V3; 2]> {
+    let u = p1 - p0;
+    let lu = u.norm();
+    let uh = u / lu;
+    let (s0, s1) = (uh.dot(&(q0 - p0)), uh.dot(&(q1 - p0)));
+    let (lo, hi) = (s0.min(s1).max(0.0), s0.max(s1).min(lu));
+    if hi - lo <= 1e-9 * r {
+        return None;
+    }
+    let w = q0 - p0;
+    let perp = w - uh * uh.dot(&w);
+    Some([p0 + uh * lo + perp * 0.5, p0 + uh * hi + perp * 0.5])
+}
+
 /// The closest points of the segments p0–p1 and q0–q1.
 fn closest_on_segments(p0: V3, p1: V3, q0: V3, q1: V3) -> (V3, V3) {
     let (u, v, w) = (p1 - p0, q1 - q0, p0 - q0);
@@ -1012,10 +1167,45 @@ mod tests {
             assert!(p.gap.abs() < 1e-12);
             assert!(p.point.iter().all(|x| x.is_finite()));
             assert!((p.normal.norm() - 1.0).abs() < 1e-12);
+            // the edges' common perpendicular, not one of the tied faces' normals, 45° off
+            assert!((p.normal - V3::z()).norm() < 1e-12, "{}", p.normal);
             // the points on the common edge, between the two edges' ends
             assert!(p.point.y.abs() < 1e-12 && (p.point.z - top).abs() < 1e-12);
             assert!(p.point.x > -0.7 * h() - 1e-12 && p.point.x < h() + 1e-12);
         }
+    }
+
+    #[test]
+    fn parallel_edges_apart_or_crossing_keep_their_perpendicular_and_beside_give_the_face() {
+        // the two cubes of the test above, b moved up (apart), down (its edge past a's) and
+        // sideways, with parry's distance as the oracle where they are apart
+        let c = Shape::cube();
+        let q = Quat::from_axis_angle(&V3::x_axis(), FRAC_PI_4);
+        let top = 2f64.sqrt() * h();
+        for dz in [1e-4, 1e-7, -1e-7, -1e-5] {
+            let d = V3::new(0.3 * h(), 0.0, 2.0 * top + dz);
+            let m = pair(&c, q, &c, q, d, 1e-3).unwrap();
+            assert_eq!(m.len, 2, "{dz}");
+            assert_eq!(m.touch, Touch::Edge);
+            for p in m.points() {
+                assert!((p.normal - V3::z()).norm() < 1e-9, "{dz}: {}", p.normal);
+                assert!((p.gap - dz).abs() < 1e-12, "{dz}: {}", p.gap);
+                assert!((p.point.z - (top + 0.5 * dz)).abs() < 1e-12);
+            }
+            if dz > 0.0 {
+                assert!((parry_gap(&c, &q, &c, &q, d) - dz).abs() < 1e-9);
+            }
+        }
+        // beside: b's edge 0.01 r off a's line sideways, no longer over it: the closest
+        // features are b's edge and a's face, and the face's axis is the distance
+        let d = V3::new(0.3 * h(), 0.01, 2.0 * top);
+        let m = pair(&c, q, &c, q, d, 1e-2).unwrap();
+        let n = V3::new(0.0, 1.0, 1.0).normalize();
+        for p in m.points() {
+            assert!((p.normal - n).norm() < 1e-12, "{}", p.normal);
+            assert!((p.gap - 0.01 * n.y).abs() < 1e-12, "{}", p.gap);
+        }
+        assert!((parry_gap(&c, &q, &c, &q, d) - 0.01 * n.y).abs() < 1e-9);
     }
 
     /// parry's distance (GJK) or penetration (EPA) of two placed shapes: the oracle.
