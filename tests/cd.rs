@@ -433,11 +433,11 @@ fn an_interpenetration_beyond_the_bound_ends_the_stage_not_converged() {
 }
 
 #[test]
-fn a_lattice_of_cubes_on_a_domain_boundary_carries_its_weight_on_1_and_2_ranks() {
+fn a_lattice_of_cubes_on_domain_boundaries_and_a_corner_carries_its_weight_on_1_2_and_4_ranks() {
     // 27 cubes face to face in layers of 9, touching the walls: each face pair a degenerate
     // manifold of 4 points; on 2 ranks the middle layer sits on the boundary between the
-    // domains (on 4 ranks, the centre cube on a corner of 4 domains, the second step's solve
-    // diverges: docs/parallel.md, "Open: polyhedra on 4 ranks"; not run here)
+    // domains, and on 4 ranks the centre cube on a corner of 4 domains (the second step's
+    // solve diverged there before mass splitting: docs/parallel.md)
     let dir = tempfile::tempdir().unwrap();
     let a = 2e-3; // side
     let r = a * 3f64.sqrt() / 2.0; // circumscribed radius
@@ -480,7 +480,7 @@ log_every = 5
     );
     let m = 2600.0 * a * a * a;
     let g = 9.81;
-    for ranks in [1, 2] {
+    for ranks in [1, 2, 4] {
         let out = dir.path().join(format!("r{ranks}"));
         let log = run_ok(ranks, 1, &input, &out);
         assert!(

@@ -204,13 +204,13 @@ impl Kind for SphereSphere {
         let (a, b) = (self.a as usize, self.b as usize);
         vel.sub(
             a,
-            p * bodies.inv_mass[a],
-            self.lever_a().cross(&p) * bodies.inv_inertia[a],
+            p * (bodies.inv_mass[a] * bodies.share(a)),
+            self.lever_a().cross(&p) * (bodies.inv_inertia[a] * bodies.share(a)),
         );
         vel.add(
             b,
-            p * bodies.inv_mass[b],
-            self.lever_b().cross(&p) * bodies.inv_inertia[b],
+            p * (bodies.inv_mass[b] * bodies.share(b)),
+            self.lever_b().cross(&p) * (bodies.inv_inertia[b] * bodies.share(b)),
         );
     }
 
@@ -314,8 +314,8 @@ impl Kind for SphereWall {
         let a = self.a as usize;
         vel.sub(
             a,
-            p * bodies.inv_mass[a],
-            self.lever_a().cross(&p) * bodies.inv_inertia[a],
+            p * (bodies.inv_mass[a] * bodies.share(a)),
+            self.lever_a().cross(&p) * (bodies.inv_inertia[a] * bodies.share(a)),
         );
         let w = self.wall as usize;
         vel.add_wall(w, dr[0] * bodies.wall_inv_mass[w]);
@@ -457,8 +457,8 @@ impl Kind for Point {
         let a = self.a as usize;
         vel.sub(
             a,
-            p * bodies.inv_mass[a],
-            bodies.inv_tensor(a) * self.la.cross(&p),
+            p * (bodies.inv_mass[a] * bodies.share(a)),
+            bodies.inv_tensor(a) * self.la.cross(&p) * bodies.share(a),
         );
         if self.wall {
             let w = self.b as usize;
@@ -467,8 +467,8 @@ impl Kind for Point {
             let b = self.b as usize;
             vel.add(
                 b,
-                p * bodies.inv_mass[b],
-                bodies.inv_tensor(b) * self.lb.cross(&p),
+                p * (bodies.inv_mass[b] * bodies.share(b)),
+                bodies.inv_tensor(b) * self.lb.cross(&p) * bodies.share(b),
             );
         }
     }

@@ -31,8 +31,9 @@ pub struct Bodies<'a> {
     /// other than spheres; empty in a sphere scene).
     pub inv_tensor: &'a [[f64; 6]],
     /// The copies of each particle whose contacts are swept, over all ranks (empty: 1
-    /// each): a contact's block counts the particle's `1/m` and `1/I` that many times, as
-    /// `wall_ranks` does a wall's.
+    /// each): each copy is that many times lighter (mass splitting): a contact's block
+    /// counts the particle's `1/m` and `1/I` that many times, and so does the velocity
+    /// change it applies; the exchange averages the copies' changes.
     pub copies: &'a [f64],
     /// 1/M of each wall (0: a fixed wall).
     pub wall_inv_mass: [f64; 6],

@@ -29,8 +29,8 @@
 //!    asks for a rebound of `(1 − θ)/θ` of the impact velocity, the price of not
 //!    penetrating with the θ-averaged positions;
 //! 4. Gauss–Seidel (`nlgs`), warm-started with the impulses the same contacts (same ids)
-//!    had at the end of the last step; on several ranks a contact's block counts a shared
-//!    body's inverse mass once per rank that sweeps it (`Bodies::copies`,
+//!    had at the end of the last step; on several ranks each of a shared body's k swept
+//!    copies is k times lighter, and the exchange averages their changes (`Bodies::copies`,
 //!    `Bodies::wall_ranks`); a solve that reaches the sweep cap is redone as two steps of
 //!    dt/2, up to `Cd::max_halvings` times, before anything moves;
 //! 5. `x += dt (θ v⁺ + (1 − θ) v⁻)`, wrapped into the box on periodic axes.
@@ -258,11 +258,13 @@ pub struct Cd {
     manifolds: Vec<poly_poly::Manifold>,
 }
 
-/// The velocity changes of shared bodies summed over the ranks through the halo (ghost →
-/// owner, then owner → ghosts), and the walls' over all ranks.
+/// The velocity changes of shared bodies averaged over their swept copies through the halo
+/// (ghost → owner, then owner → ghosts), and the walls' summed over all ranks.
 struct HaloCoupling<'a> {
     halo: &'a Halo,
     comm: &'a dyn Comm,
+    /// Each body's copies (`Bodies::copies`): the copies' changes are averaged.
+    copies: &'a [f64],
     base_v: Vec<V3>,
     base_w: Vec<V3>,
     base_wall: [f64; 6],
@@ -271,12 +273,13 @@ struct HaloCoupling<'a> {
 }
 
 impl<'a> HaloCoupling<'a> {
-    fn new(halo: &'a Halo, comm: &'a dyn Comm, vel: &Velocities) -> Self {
+    fn new(halo: &'a Halo, comm: &'a dyn Comm, vel: &Velocities, copies: &'a [f64]) -> Self {
         // on one rank nothing is shared: no copies, no buffer
         let shared = comm.size() > 1;
         HaloCoupling {
             halo,
             comm,
+            copies,
             base_v: if shared { vel.v.clone() } else { Vec::new() },
             base_w: if shared { vel.w.clone() } else { Vec::new() },
             base_wall: vel.wall,
@@ -295,7 +298,12 @@ impl Coupling for HaloCoupling<'_> {
         let n_own = self.halo.n_own;
         let n = vel.v.len();
         let b = &mut self.buf;
-        b[..6 * n_own].fill(0.0);
+        for i in 0..n_own {
+            let dv = vel.v[i] - self.base_v[i];
+            let dw = vel.w[i] - self.base_w[i];
+            b[6 * i..6 * i + 3].copy_from_slice(dv.as_slice());
+            b[6 * i + 3..6 * i + 6].copy_from_slice(dw.as_slice());
+        }
         for g in n_own..n {
             let dv = vel.v[g] - self.base_v[g];
             let dw = vel.w[g] - self.base_w[g];
@@ -304,8 +312,9 @@ impl Coupling for HaloCoupling<'_> {
         }
         self.halo.add_to_owners(b, 6, self.comm);
         for i in 0..n_own {
-            vel.v[i] += V3::new(b[6 * i], b[6 * i + 1], b[6 * i + 2]);
-            vel.w[i] += V3::new(b[6 * i + 3], b[6 * i + 4], b[6 * i + 5]);
+            let k = self.copies.get(i).map_or(1.0, |k| k.max(1.0));
+            vel.v[i] = self.base_v[i] + V3::new(b[6 * i], b[6 * i + 1], b[6 * i + 2]) / k;
+            vel.w[i] = self.base_w[i] + V3::new(b[6 * i + 3], b[6 * i + 4], b[6 * i + 5]) / k;
             b[6 * i..6 * i + 3].copy_from_slice(vel.v[i].as_slice());
             b[6 * i + 3..6 * i + 6].copy_from_slice(vel.w[i].as_slice());
         }
@@ -1063,7 +1072,7 @@ impl Cd {
                 }
             }
         }
-        let mut coupling = HaloCoupling::new(&self.halo, comm, &vel);
+        let mut coupling = HaloCoupling::new(&self.halo, comm, &vel, &copies);
         let solve = nlgs::solve_coupled(
             &bodies,
             &mut vel,
