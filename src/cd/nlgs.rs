@@ -59,8 +59,14 @@ impl Bodies<'_> {
     /// [`Bodies::copies`]).
     #[inline(always)]
     pub fn share(&self, i: usize) -> f64 {
-        self.copies.get(i).map_or(1.0, |k| k.max(1.0))
+        share(self.copies, i)
     }
+}
+
+/// Particle `i`'s share among `copies` ([`Bodies::copies`]; 1 where there are none).
+#[inline(always)]
+pub fn share(copies: &[f64], i: usize) -> f64 {
+    copies.get(i).map_or(1.0, |k| k.max(1.0))
 }
 
 /// Body velocities, updated in place by the solver.

@@ -298,13 +298,8 @@ impl Coupling for HaloCoupling<'_> {
         let n_own = self.halo.n_own;
         let n = vel.v.len();
         let b = &mut self.buf;
-        for i in 0..n_own {
-            let dv = vel.v[i] - self.base_v[i];
-            let dw = vel.w[i] - self.base_w[i];
-            b[6 * i..6 * i + 3].copy_from_slice(dv.as_slice());
-            b[6 * i + 3..6 * i + 6].copy_from_slice(dw.as_slice());
-        }
-        for g in n_own..n {
+        // every copy's change since the last exchange, owners' and ghosts' alike
+        for g in 0..n {
             let dv = vel.v[g] - self.base_v[g];
             let dw = vel.w[g] - self.base_w[g];
             b[6 * g..6 * g + 3].copy_from_slice(dv.as_slice());
@@ -312,7 +307,7 @@ impl Coupling for HaloCoupling<'_> {
         }
         self.halo.add_to_owners(b, 6, self.comm);
         for i in 0..n_own {
-            let k = self.copies.get(i).map_or(1.0, |k| k.max(1.0));
+            let k = nlgs::share(self.copies, i);
             vel.v[i] = self.base_v[i] + V3::new(b[6 * i], b[6 * i + 1], b[6 * i + 2]) / k;
             vel.w[i] = self.base_w[i] + V3::new(b[6 * i + 3], b[6 * i + 4], b[6 * i + 5]) / k;
             b[6 * i..6 * i + 3].copy_from_slice(vel.v[i].as_slice());
