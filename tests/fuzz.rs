@@ -287,6 +287,8 @@ const KEYS: &[&str] = &[
     "wall_overshoot",
     "max_halvings",
     "max_redetections",
+    "max_violation",
+    "max_turn_error",
     "kind",
     "name",
     "pressure",

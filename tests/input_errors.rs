@@ -419,6 +419,22 @@ fn cd_halvings_and_wall_overshoot_out_of_range() {
         },
     );
     refused(
+        "cd_max_violation_zero.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd.max_violation"),
+            says: &["must be a finite number > 0, got 0"],
+        },
+    );
+    refused(
+        "cd_max_turn_error_zero.in",
+        Expect {
+            line: Some(17),
+            key: Some("cd.max_turn_error"),
+            says: &["must be a finite number > 0, got 0"],
+        },
+    );
+    refused(
         "cd_wall_overshoot_zero.in",
         Expect {
             line: Some(17),

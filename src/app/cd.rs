@@ -65,6 +65,14 @@ pub fn prepare(scene: &Scene, particles: Particles, sbox: SimBox) -> Cd {
     cd.wall_overshoot = s.wall_overshoot;
     cd.max_halvings = s.max_halvings;
     cd.max_redetections = s.max_redetections;
+    // the checks on what a polyhedron's linearised contact misses (docs/models.md, "Convex
+    // polyhedra"): spheres' gaps do not turn, and their overlaps stay bounded without a
+    // check on each contact (docs/accuracy.md)
+    let poly = matches!(scene.shape, ShapeSpec::Polyhedra { .. });
+    let bound = s.max_interpenetration;
+    let per_d = |x: Option<f64>, default: f64| x.or(poly.then_some(default)).map(|v| v * d_min);
+    cd.max_violation = per_d(s.max_violation, bound / 50.0).unwrap_or(f64::INFINITY);
+    cd.max_turn = per_d(s.max_turn_error, bound / 5.0).unwrap_or(f64::INFINITY);
     cd
 }
 
@@ -144,6 +152,10 @@ fn print_check(scene: &Scene, cd: &Cd) {
     println!(
         "wall mass        {:.6e} kg, largest speed under the pressure {:.4e} m/s and {} steps of its push p A dt / M; a step whose solve reaches the sweep cap is halved up to {} time(s); one whose solve moves a body faster than its detection allowed for is detected again up to {} time(s)",
         cd.wall_mass, cd.wall_max_speed, cd.wall_overshoot, cd.max_halvings, cd.max_redetections
+    );
+    println!(
+        "contact checks   a solve sweeps on while a contact gains more than {:.4e} m beyond its anticipated gap; a step whose rotations bend a contact's points by more than {:.4e} m is halved (inf: no check)",
+        cd.max_violation, cd.max_turn
     );
     for (k, st) in scene.stages.iter().enumerate() {
         let extra = match &st.kind {
@@ -288,6 +300,10 @@ impl Report for Cd {
                 t.sweeps,
                 ci[0] as f64,
                 ci[0] as f64 / secs[1].max(1e-12) / comm.size() as f64 / 1e6
+            ),
+            format!(
+                "# solves redone: {} halved for their rotations (cd.max_turn_error), {} detected again (cd.max_redetections)",
+                t.turn_halvings, t.redetections
             ),
             format!(
                 "# total {total:.3} s, {} load balances, imbalance {:.3}; final state {}",

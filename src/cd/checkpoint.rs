@@ -165,6 +165,7 @@ impl Cd {
             // (the step's row in the stage record has its substeps)
             substeps: 1,
             detections: 1,
+            turned: 0,
             unbalanced: f64::from_bits(l[8]),
         };
         let same = s("ranks", 1)?[0] == comm.size() as u64;

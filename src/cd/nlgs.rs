@@ -270,6 +270,10 @@ pub struct Settings {
     pub exchange_every: usize,
     /// The order of the sweep.
     pub order: Order,
+    /// The largest Signorini violation `−(u_n + bias)` a contact may keep, m/s (the
+    /// overlap it leaves at the end of the step, over θ dt): a step whose criterion is met
+    /// sweeps on while a contact exceeds it (infinite: no such check).
+    pub max_violation: f64,
 }
 
 impl Settings {
@@ -282,6 +286,7 @@ impl Settings {
             criterion: Criterion::Residual,
             exchange_every: 1,
             order: Order::List,
+            max_violation: f64::INFINITY,
         }
     }
 }
@@ -721,7 +726,7 @@ pub fn solve_coupled(
                 } else {
                     f64::INFINITY
                 };
-                if rep.residual <= s.tolerance {
+                if rep.residual <= s.tolerance && within_violation(set, vel, s, coupling) {
                     rep.converged = true;
                     break;
                 }
@@ -744,7 +749,7 @@ pub fn solve_coupled(
                 Criterion::Max => rep.residual <= s.tolerance,
                 Criterion::Quad | Criterion::Maxm => unreachable!("tested above"),
             };
-            if ok {
+            if ok && within_violation(set, vel, s, coupling) {
                 rep.converged = true;
                 break;
             }
@@ -754,6 +759,41 @@ pub fn solve_coupled(
         coupling.exchange(vel);
     }
     rep
+}
+
+/// Whether no contact's Signorini violation exceeds [`Settings::max_violation`], over all
+/// ranks (collective when the check is on).
+fn within_violation(
+    set: &ContactSet,
+    vel: &Velocities,
+    s: &Settings,
+    coupling: &mut dyn Coupling,
+) -> bool {
+    if s.max_violation == f64::INFINITY {
+        return true;
+    }
+    coupling.max(largest_violation(set, vel)) <= s.max_violation
+}
+
+/// The largest Signorini violation `−(u_n + bias)` over the contacts on `vel`, m/s (0 when
+/// none closes beyond its anticipated gap).
+fn largest_violation(set: &ContactSet, vel: &Velocities) -> f64 {
+    let mut worst = 0.0f64;
+    for run in &set.runs {
+        let k = run.range();
+        match run.kind {
+            KindId::Spheres => violation_kind(&set.spheres.c[k], vel, &mut worst),
+            KindId::Walls => violation_kind(&set.walls.c[k], vel, &mut worst),
+            KindId::Points => violation_kind(&set.points.c[k], vel, &mut worst),
+        }
+    }
+    worst
+}
+
+fn violation_kind<K: Kind>(c: &[K], vel: &Velocities, worst: &mut f64) {
+    for c in c {
+        *worst = worst.max(-c.local_velocity(vel)[0]);
+    }
 }
 
 #[cfg(test)]
@@ -958,6 +998,40 @@ mod tests {
         let (_, mut vel, _) = column(n, g_dt);
         let rep = solve_list(&b, &mut vel, &c, &mut r, &settings());
         assert_eq!(rep.sweeps, 1, "{rep:?}");
+    }
+
+    #[test]
+    fn the_violation_check_sweeps_on_until_no_contact_closes_beyond_it() {
+        // a column of 30 spheres falling on the floor, solved to a loose stagnation test:
+        // the test is met while the contacts far from where the sweep starts still close;
+        // with the check, the solve goes on until none closes faster than the limit
+        let (n, g_dt) = (30, 0.01);
+        let worst = |vel: &Velocities, c: &[C]| {
+            largest_violation(&set_of(c, &vec![[0.0; 3]; c.len()]), vel)
+        };
+        let limit = 1e-3 * g_dt;
+        let mut out = Vec::new();
+        for check in [f64::INFINITY, limit] {
+            let (col, mut vel, c) = column(n, g_dt);
+            let mut r = vec![[0.0; 3]; n];
+            let s = Settings {
+                criterion: Criterion::Quad,
+                tolerance: 0.05,
+                max_violation: check,
+                ..Settings::residual(0.05, 100_000, 1)
+            };
+            let rep = solve_list(&col.bodies(), &mut vel, &c, &mut r, &s);
+            assert!(rep.converged, "{rep:?}");
+            out.push((rep.sweeps, worst(&vel, &c)));
+        }
+        let [(s0, w0), (s1, w1)] = out[..] else {
+            unreachable!()
+        };
+        assert!(w0 > limit, "without the check: {w0:.3e} in {s0} sweeps");
+        assert!(
+            w1 <= limit && s1 > s0,
+            "with it: {w1:.3e} in {s1} sweeps (without: {s0})"
+        );
     }
 
     #[test]

@@ -97,6 +97,9 @@ pub struct StepReport {
     /// Detections the step took: 1, or more when a solve moved a body faster than the
     /// detection's alert assumed and the step was detected again ([`Cd::max_redetections`]).
     pub detections: u32,
+    /// Solves rejected because their rotations left more out of a contact's gap than
+    /// [`Cd::max_turn`] allows (each split its step in two, as a capped solve does).
+    pub turned: u32,
     /// Mean |net force| on a particle over the step, `m |v⁺ − v⁻| / dt` (contact forces and
     /// gravity together: zero for a particle at rest), over the mean |contact force|.
     pub unbalanced: f64,
@@ -117,6 +120,7 @@ impl Default for StepReport {
             max_overlap: 0.0,
             substeps: 1,
             detections: 1,
+            turned: 0,
             unbalanced: 0.0,
         }
     }
@@ -137,6 +141,9 @@ pub struct CdTimers {
     pub contact_iterations: u64,
     /// Solves rejected because they moved a body faster than their detection allowed for.
     pub redetections: u64,
+    /// Solves rejected because their rotations left more out of a contact's gap than
+    /// `max_turn`.
+    pub turn_halvings: u64,
 }
 
 /// What became of one Moreau–Jean step ([`Cd::substep`]).
@@ -148,6 +155,9 @@ enum Outcome {
     /// The solve moved a body at this speed (m/s), faster than the detection allowed for;
     /// nothing moved.
     TooFast(f64),
+    /// The solve's rotations left more out of a contact's gap than [`Cd::max_turn`];
+    /// nothing moved.
+    Turned,
 }
 
 crate::system::engine_state! {
@@ -207,6 +217,14 @@ pub struct Cd {
     /// Times a step is detected again when its solve moved a body faster than the speed
     /// its alert distance allowed for (0: the step is kept as it is).
     pub max_redetections: u32,
+    /// The largest overlap a contact may gain in a step beyond what its anticipated gap
+    /// allows, m: a solve sweeps on after its criterion is met while a contact's normal
+    /// velocity leaves more (infinite: no such check).
+    pub max_violation: f64,
+    /// The largest second-order term of a contact point's gap that the step's rotations
+    /// leave out of its linearised gap ([`Cd::turn_error`]), m: a step beyond it is redone
+    /// as two half steps, up to `max_halvings` times (infinite: none).
+    pub max_turn: f64,
     /// The speed this step's detection allowed for, m/s: the largest over the bodies
     /// (translation plus rotation times the circumscribed radius) and the walls.
     speed_bound: f64,
@@ -390,6 +408,8 @@ impl Cd {
             wall_overshoot: f64::INFINITY,
             max_halvings: 0,
             max_redetections: 0,
+            max_violation: f64::INFINITY,
+            max_turn: f64::INFINITY,
             speed_bound: 0.0,
             speed_floor: 0.0,
             d_min: 0.0,
@@ -877,6 +897,39 @@ impl Cd {
             * dt
     }
 
+    /// The largest second-order term of a contact point's gap over the step that its
+    /// linearised gap leaves out, m: the points move on arcs, `φ² |l| / 2` for each body
+    /// turned by φ = |ω| dt (θ-mean) with its lever arm l, and a point sliding a distance s
+    /// over a face that turns by φ changes its gap by up to `s φ` (a bound per point, from
+    /// the velocities `vel` after the solve and `v_old`, `w_old` before it).
+    fn turn_error(&self, vel: &Velocities, v_old: &[V3], w_old: &[V3]) -> f64 {
+        let (dt, theta) = (self.params.dt, self.params.theta);
+        let mean = |a: V3, b: V3| a * theta + b * (1.0 - theta);
+        let mut e = 0.0f64;
+        for (_, c, _) in self.contacts.iter() {
+            let AnyContact::Point(q) = c else { continue };
+            if q.guard {
+                continue;
+            }
+            let a = q.a as usize;
+            let wa = mean(vel.w[a], w_old[a]);
+            let ua = mean(vel.v[a], v_old[a]) + wa.cross(&q.la);
+            // (a wall does not turn: a point sliding on it keeps its gap)
+            let (wb, ub, lb) = if q.wall {
+                (V3::zeros(), ua, 0.0)
+            } else {
+                let b = q.b as usize;
+                let wb = mean(vel.w[b], w_old[b]);
+                (wb, mean(vel.v[b], v_old[b]) + wb.cross(&q.lb), q.lb.norm())
+            };
+            let (pa, pb) = (wa.norm() * dt, wb.norm() * dt);
+            let du = ub - ua;
+            let slide = (du - q.n * du.dot(&q.n)).norm() * dt;
+            e = e.max(pa.max(pb) * slide + 0.5 * (pa * pa * q.la.norm() + pb * pb * lb));
+        }
+        e
+    }
+
     /// Who sweeps each body this step: for each particle here (owned and ghosts), the
     /// number of its copies over all ranks whose contacts the sweeps visit
     /// ([`Bodies::copies`]), and for each wall the number of ranks that have contacts on it
@@ -970,8 +1023,9 @@ impl Cd {
                 ..first
             });
         }
-        // the solve reached the cap: nothing has moved; its impulses, for half the step,
-        // are the warm start of the first half
+        // the solve reached the cap, or turned too far: nothing has moved; its impulses, for
+        // half the step, are the warm start of the first half
+        let turned = u32::from(matches!(outcome, Outcome::Turned));
         self.contacts.scale_impulses(0.5);
         let a = self.advance(comm, 0.5 * dt, halvings - 1)?;
         let b = self.advance(comm, 0.5 * dt, halvings - 1)?;
@@ -986,6 +1040,7 @@ impl Cd {
             max_overlap: a.max_overlap.max(b.max_overlap),
             substeps: a.substeps + b.substeps,
             detections: detections + a.detections + b.detections,
+            turned: turned + a.turned + b.turned,
             ..b
         })
     }
@@ -1068,11 +1123,13 @@ impl Cd {
             }
         }
         let mut coupling = HaloCoupling::new(&self.halo, comm, &vel, &copies);
+        let mut settings = self.params.solver;
+        settings.max_violation = self.max_violation / (theta * dt);
         let solve = nlgs::solve_coupled(
             &bodies,
             &mut vel,
             &mut self.contacts,
-            &self.params.solver,
+            &settings,
             &mut coupling,
         );
         self.timers.exchange += coupling.time;
@@ -1091,6 +1148,20 @@ impl Cd {
                 ..StepReport::default()
             };
             return Ok((rep, Outcome::Capped));
+        }
+        if may_reject && self.max_turn < f64::INFINITY {
+            if let Some(w_old) = &w_old {
+                let e = self.turn_error(&vel, &v_old, w_old);
+                if comm.max_f64(e) > self.max_turn {
+                    self.timers.turn_halvings += 1;
+                    self.timers.solve += t.elapsed();
+                    let rep = StepReport {
+                        solve,
+                        ..StepReport::default()
+                    };
+                    return Ok((rep, Outcome::Turned));
+                }
+            }
         }
         if may_redetect {
             // how far a body's points move in the step: the θ-mean translation, plus, for a
@@ -1184,6 +1255,7 @@ impl Cd {
             max_overlap: comm.max_f64(self.max_overlap()),
             substeps: 1,
             detections: 1,
+            turned: 0,
             unbalanced: if mean_f > 0.0 {
                 all[0] / n / mean_f
             } else if all[0] == 0.0 {
@@ -1629,6 +1701,53 @@ mod tests {
             let turn = cd.p.orientation[i].angle_to(&q);
             assert!(turn < 1e-6, "{turn}");
         }
+    }
+
+    #[test]
+    fn a_step_that_turns_a_fast_sliding_contact_is_halved_and_a_slow_one_is_not() {
+        // a cube stands on a vertex on the top face of another and slides along y at 2 m/s
+        // (s = 0.2 r in a step): with the lower one spinning about x at 200 rad/s (φ = 0.02
+        // rad a step), the face rises under the vertex by about s φ (2e-3 d, twice the
+        // bound) where the linearised gap sees nothing (unchecked, the pair's guard along an
+        // edge axis holds the cube off by lifting it 1e-2 d); the check halves the step
+        // until what it leaves out is within a fifth of the bound, and the pair ends within
+        // the bound.
+        // Sliding 100 times slower with no spin leaves nothing out, and the check halves
+        // nothing.
+        let (r, h) = (1e-3, 1e-3 / 3f64.sqrt());
+        let diag = V3::new(-1.0, -1.0, -1.0).normalize();
+        let q = crate::particles::Quat::rotation_between(&diag, &-V3::z()).unwrap();
+        let id = crate::particles::Quat::identity();
+        let c = V3::new(5e-3, 5e-3, 5e-3);
+        let x = [c, c + V3::new(0.0, 0.0, h + r * (1.0 + 1e-9))];
+        let bound = 1e-3 * 2.0 * r;
+        let mut out = Vec::new();
+        for (spin, slide) in [(200.0, 2.0), (0.0, 0.02)] {
+            let mut cd = polyhedra(Shape::cube(), r, &x, &[id, q], walled([1e-2, 1e-2, 1e-2]));
+            (cd.d_min, cd.max_interpenetration) = (2.0 * r, 1e-3);
+            (cd.max_turn, cd.max_halvings) = (0.2 * bound, 3);
+            (cd.params.mu, cd.params.gravity) = (0.0, V3::zeros());
+            cd.p.w[0] = V3::new(spin, 0.0, 0.0);
+            cd.p.v[1] = V3::new(0.0, slide, 0.0);
+            let first = cd.step(&crate::domain::Serial).unwrap();
+            assert!(first.solve.converged, "{first:?}");
+            // (the next step's detection finds the overlap the first one left)
+            let next = cd.step(&crate::domain::Serial).unwrap();
+            admissible(&cd);
+            out.push((first.substeps, first.turned, next.max_overlap));
+        }
+        let [(s0, t0, o0), (s1, t1, o1)] = out[..] else {
+            unreachable!()
+        };
+        assert!(
+            t0 > 0 && s0 > 1 && o0 < bound,
+            "spinning: {o0:.3e} m in {s0} steps"
+        );
+        // (a step the sweep cap halves is not this check's)
+        assert!(
+            t1 == 0 && o1 < bound,
+            "still: {o1:.3e} m, {t1} halved for turning of {s1}"
+        );
     }
 
     #[test]

@@ -34,6 +34,12 @@ pub struct CdSettings {
     /// Times a step whose solve moved a body faster than its detection allowed for is
     /// detected and solved again.
     pub max_redetections: u32,
+    /// The largest overlap a contact may gain in a step beyond its anticipated gap, over
+    /// the smallest diameter (None: the default of the scene's shapes).
+    pub max_violation: Option<f64>,
+    /// The largest second-order displacement a step's rotations give a contact point, over
+    /// the smallest diameter (None: the default; polyhedra only).
+    pub max_turn_error: Option<f64>,
 }
 
 /// The `[cd]` table: required with method = "cd", refused otherwise, and the MD-only
@@ -167,6 +173,7 @@ pub(super) fn cd_settings(
         criterion,
         exchange_every: count("exchange_every", t.exchange_every, 1)?,
         order,
+        max_violation: f64::INFINITY,
     };
     let wall_mass = match t.wall_mass {
         Some(m) => Some(c.positive("cd.wall_mass", m)?),
@@ -187,6 +194,14 @@ pub(super) fn cd_settings(
             format!("must be an integer in [0, 20] (how many times a step may be detected again), got {max_redetections}"),
         ));
     }
+    let max_violation = match t.max_violation {
+        Some(v) => Some(c.positive("cd.max_violation", v)?),
+        None => None,
+    };
+    let max_turn_error = match t.max_turn_error {
+        Some(v) => Some(c.positive("cd.max_turn_error", v)?),
+        None => None,
+    };
     Ok(Some(CdSettings {
         dt,
         theta,
@@ -200,5 +215,7 @@ pub(super) fn cd_settings(
         wall_overshoot,
         max_halvings: max_halvings as u32,
         max_redetections: max_redetections as u32,
+        max_violation,
+        max_turn_error,
     }))
 }

@@ -308,6 +308,17 @@ pub struct CdIn {
     /// Times a step whose solve moved a body faster than its detection's alert distance
     /// allowed for is detected and solved again (default 3).
     pub max_redetections: Option<u64>,
+    /// The largest overlap a contact may gain in a step beyond what its anticipated gap
+    /// allows, over the smallest diameter: a solve whose criterion is met sweeps on while a
+    /// contact's normal velocity leaves more (default, polyhedra: the push-out's recovery
+    /// per step, `max_interpenetration / 50`; spheres: no such check).
+    pub max_violation: Option<f64>,
+    /// The largest second-order displacement, over the smallest diameter, that the
+    /// rotations of a step give a contact point unseen by its linearised gap,
+    /// `(|ω_a dt|² |l_a| + |ω_b dt|² |l_b|) / 2`: a step beyond it is redone as two half
+    /// steps, up to `max_halvings` times (polyhedra; default the allowed overlap,
+    /// `max_interpenetration / 5`).
+    pub max_turn_error: Option<f64>,
 }
 
 /// One `[[stage]]` of the protocol.

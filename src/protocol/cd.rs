@@ -215,7 +215,8 @@ impl Method for Cd {
         let s = self.walls.stresses(&self.sbox);
         let axes = [0, 1, 2].map(|k| 0.5 * (s[2 * k] + s[2 * k + 1]));
         table.push(self.step, self.time, &rep, axes);
-        if rep.substeps > 1 {
+        // (the steps halved for their rotations only are counted at the end of the run)
+        if rep.substeps > 1 + rep.turned {
             log.line(&format!(
                 "# step {}: a solve reached the sweep cap; the step was redone as {} steps of dt / 2 or shorter, {} sweeps in all",
                 self.step, rep.substeps, rep.solve.sweeps
