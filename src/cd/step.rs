@@ -802,16 +802,10 @@ impl Cd {
                 (b, a, p.x[a] + d, -d)
             };
             // what the two bodies can move relative to each other in the step: twice it
-            // is the margin of the axes guarded besides the best one (poly_poly)
-            // (no guards when what an axis could close unseen is within the overlap the
-            // push-out leaves alone: a pair at rest, whose tied axes, as a lattice of cubes
-            // has, would each add points)
+            // is the margin of the axes guarded besides the best one (poly_poly); a pair at
+            // rest keeps its guards too, since an approach too slow to count in one step
+            // adds up over many (docs/models.md, "Convex polyhedra", item 5)
             let margin = 2.0 * self.pair_motion(a, b);
-            let margin = if margin < self.params.slop {
-                0.0
-            } else {
-                margin
-            };
             poly_poly::contact_guarded(
                 &shapes[p.shape[lo] as usize],
                 &self.placed[lo],
