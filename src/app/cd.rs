@@ -154,7 +154,7 @@ fn print_check(scene: &Scene, cd: &Cd) {
         cd.wall_mass, cd.wall_max_speed, cd.wall_overshoot, cd.max_halvings, cd.max_redetections
     );
     println!(
-        "contact checks   a solve sweeps on while a contact gains more than {:.4e} m beyond its anticipated gap; a step whose rotations bend a contact's points by more than {:.4e} m is halved (inf: no check)",
+        "contact checks   a solve sweeps on while a contact gains more than {:.4e} m beyond its anticipated gap; a step whose rotations leave more than {:.4e} m out of a contact's gap is halved (inf: no check)",
         cd.max_violation, cd.max_turn
     );
     for (k, st) in scene.stages.iter().enumerate() {

@@ -37,8 +37,8 @@ pub struct CdSettings {
     /// The largest overlap a contact may gain in a step beyond its anticipated gap, over
     /// the smallest diameter (None: the default of the scene's shapes).
     pub max_violation: Option<f64>,
-    /// The largest second-order displacement a step's rotations give a contact point, over
-    /// the smallest diameter (None: the default; polyhedra only).
+    /// The largest second-order term a step's rotations leave out of a contact point's
+    /// gap, over the smallest diameter (None: the default; polyhedra only).
     pub max_turn_error: Option<f64>,
 }
 
@@ -100,10 +100,7 @@ pub(super) fn cd_settings(
     if !(0.5..=1.0).contains(&theta) {
         return Err(c.err("cd.theta", format!("must be in [0.5, 1], got {theta}")));
     }
-    let alert = match t.alert {
-        Some(a) => Some(c.non_negative("cd.alert", a)?),
-        None => None,
-    };
+    let alert = t.alert.map(|a| c.non_negative("cd.alert", a)).transpose()?;
     let push_out = t.push_out.unwrap_or(1.0);
     if !(0.0..=1.0).contains(&push_out) {
         return Err(c.err(
@@ -111,14 +108,14 @@ pub(super) fn cd_settings(
             format!("must be in [0, 1] (the share of an overlap removed per step), got {push_out}"),
         ));
     }
-    let recovery = match t.recovery_velocity {
-        Some(v) => Some(c.positive("cd.recovery_velocity", v)?),
-        None => None,
-    };
-    let slop = match t.allowed_overlap {
-        Some(v) => Some(c.non_negative("cd.allowed_overlap", v)?),
-        None => None,
-    };
+    let recovery = t
+        .recovery_velocity
+        .map(|v| c.positive("cd.recovery_velocity", v))
+        .transpose()?;
+    let slop = t
+        .allowed_overlap
+        .map(|v| c.non_negative("cd.allowed_overlap", v))
+        .transpose()?;
     let max_interpenetration = c.positive(
         "cd.max_interpenetration",
         t.max_interpenetration.unwrap_or(1e-3),
@@ -175,10 +172,10 @@ pub(super) fn cd_settings(
         order,
         max_violation: f64::INFINITY,
     };
-    let wall_mass = match t.wall_mass {
-        Some(m) => Some(c.positive("cd.wall_mass", m)?),
-        None => None,
-    };
+    let wall_mass = t
+        .wall_mass
+        .map(|m| c.positive("cd.wall_mass", m))
+        .transpose()?;
     let wall_overshoot = c.positive("cd.wall_overshoot", t.wall_overshoot.unwrap_or(3.0))?;
     let max_halvings = t.max_halvings.unwrap_or(3);
     if max_halvings > 20 {
@@ -194,14 +191,14 @@ pub(super) fn cd_settings(
             format!("must be an integer in [0, 20] (how many times a step may be detected again), got {max_redetections}"),
         ));
     }
-    let max_violation = match t.max_violation {
-        Some(v) => Some(c.positive("cd.max_violation", v)?),
-        None => None,
-    };
-    let max_turn_error = match t.max_turn_error {
-        Some(v) => Some(c.positive("cd.max_turn_error", v)?),
-        None => None,
-    };
+    let max_violation = t
+        .max_violation
+        .map(|v| c.positive("cd.max_violation", v))
+        .transpose()?;
+    let max_turn_error = t
+        .max_turn_error
+        .map(|v| c.positive("cd.max_turn_error", v))
+        .transpose()?;
     Ok(Some(CdSettings {
         dt,
         theta,

@@ -226,10 +226,11 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
             return Err(c.err("walls.servo_gain", format!("must be in (0, 1], got {g}")));
         }
     }
-    let max_wall_speed = match inp.walls.max_speed {
-        Some(v) => Some(c.positive("walls.max_speed", v)?),
-        None => None,
-    };
+    let max_wall_speed = inp
+        .walls
+        .max_speed
+        .map(|v| c.positive("walls.max_speed", v))
+        .transpose()?;
 
     // MD.
     let md = inp.md.clone().unwrap_or_default();
@@ -253,10 +254,7 @@ fn validate(path: &Path, text: &str, inp: Input) -> Result<Scene, InputError> {
         }
         None => 0.02,
     };
-    let skin = match md.skin {
-        Some(s) => Some(c.positive("md.skin", s)?),
-        None => None,
-    };
+    let skin = md.skin.map(|s| c.positive("md.skin", s)).transpose()?;
 
     // Stages.
     if inp.stages.is_empty() {

@@ -313,11 +313,11 @@ pub struct CdIn {
     /// contact's normal velocity leaves more (default, polyhedra: the push-out's recovery
     /// per step, `max_interpenetration / 50`; spheres: no such check).
     pub max_violation: Option<f64>,
-    /// The largest second-order displacement, over the smallest diameter, that the
-    /// rotations of a step give a contact point unseen by its linearised gap,
-    /// `(|ω_a dt|² |l_a| + |ω_b dt|² |l_b|) / 2`: a step beyond it is redone as two half
-    /// steps, up to `max_halvings` times (polyhedra; default the allowed overlap,
-    /// `max_interpenetration / 5`).
+    /// The largest second-order term, over the smallest diameter, that the rotations of a
+    /// step leave out of a contact point's linearised gap, estimated as
+    /// `φ s + (φ_a² |l_a| + φ_b² |l_b|) / 2` (φ = |ω| dt, s the distance the point slides):
+    /// a step beyond it is redone as two half steps, up to `max_halvings` times
+    /// (polyhedra; default the allowed overlap, `max_interpenetration / 5`).
     pub max_turn_error: Option<f64>,
 }
 

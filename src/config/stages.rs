@@ -348,10 +348,10 @@ pub(super) fn stage(
         Method::Cd => 1e-8,
     });
     c.positive(&key("max_ke_ratio"), max_ke_ratio)?;
-    let max_ke_per_particle = match s.max_ke_per_particle {
-        Some(v) => Some(c.positive(&key("max_ke_per_particle"), v)?),
-        None => None,
-    };
+    let max_ke_per_particle = s
+        .max_ke_per_particle
+        .map(|v| c.positive(&key("max_ke_per_particle"), v))
+        .transpose()?;
     let max_steps = s.max_steps.unwrap_or(DEFAULT_MAX_STEPS);
     if max_steps == 0 {
         return Err(c.err(&key("max_steps"), "must be >= 1"));
