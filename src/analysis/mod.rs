@@ -280,8 +280,14 @@ pub fn analyze(sample: Sample) -> Analysis {
     let volume = s.volume();
     let nu = s.meta.solid_fraction;
     let mut sum = [0.0f64; 9];
-    for (st, r) in s.stress.iter().zip(&s.radius) {
-        let vi = std::f64::consts::PI * (2.0 * r).powi(3) / (6.0 * nu);
+    for (i, st) in s.stress.iter().enumerate() {
+        // each particle's volume share V_i / ν, the one its stress was divided by: a
+        // polyhedron's from its shape (its radius is the circumscribed one)
+        let vi = if s.polyhedra {
+            s.volume_of[i] / nu
+        } else {
+            std::f64::consts::PI * (2.0 * s.radius[i]).powi(3) / (6.0 * nu)
+        };
         for k in 0..9 {
             sum[k] += vi * st[k] / volume;
         }
@@ -438,19 +444,8 @@ mod tests {
         for z in 0..n {
             for y in 0..n {
                 for x in 0..n {
-                    p.id.push(idx(x, y, z));
-                    p.radius.push(r);
-                    p.density.push(1.0);
-                    p.position.push([
-                        (x as f64 + 0.5) * a,
-                        (y as f64 + 0.5) * a,
-                        (z as f64 + 0.5) * a,
-                    ]);
-                    p.velocity.push([0.0; 3]);
-                    p.angular_velocity.push([0.0; 3]);
-                    p.stress
-                        .push([s_aa, 0.0, 0.0, 0.0, s_aa, 0.0, 0.0, 0.0, s_aa]);
-                    p.pressure.push(s_aa);
+                    let centre = [x, y, z].map(|i| (i as f64 + 0.5) * a);
+                    push_at_rest(&mut p, idx(x, y, z), r, centre, s_aa);
                     for ax in 0..3 {
                         let mut d = [x, y, z];
                         d[ax] = (d[ax] + 1) % n;
@@ -468,9 +463,21 @@ mod tests {
                 }
             }
         }
+        periodic_state("md", nu, l, p, c, None)
+    }
+
+    /// A converged state of `p` and `c` in the periodic cube [0, l]³ at solid fraction `nu`.
+    fn periodic_state(
+        method: &str,
+        nu: f64,
+        l: f64,
+        particles: ParticleRows,
+        contacts: ContactRows,
+        shapes: Option<crate::io::h5::ShapeTable>,
+    ) -> State {
         State {
             meta: Meta {
-                method: "md".into(),
+                method: method.into(),
                 solid_fraction: nu,
                 box_lo: [0.0; 3],
                 box_hi: [l; 3],
@@ -478,10 +485,113 @@ mod tests {
                 converged: true,
                 ..Default::default()
             },
-            particles: p,
-            contacts: c,
+            particles,
+            contacts,
+            shapes,
             ..Default::default()
         }
+    }
+
+    /// Adds a particle at rest of density 1 with the isotropic stress `s_aa`.
+    fn push_at_rest(p: &mut ParticleRows, id: u64, radius: f64, x: [f64; 3], s_aa: f64) {
+        p.id.push(id);
+        p.radius.push(radius);
+        p.density.push(1.0);
+        p.position.push(x);
+        p.velocity.push([0.0; 3]);
+        p.angular_velocity.push([0.0; 3]);
+        p.stress
+            .push([s_aa, 0.0, 0.0, 0.0, s_aa, 0.0, 0.0, 0.0, s_aa]);
+        p.pressure.push(s_aa);
+    }
+
+    /// A periodic simple-cubic lattice of n³ cubes of side a filling the box (ν = 1), each
+    /// face contact 4 points at the face's corners carrying f/4 each: each cube's stress is
+    /// `σ_aa = f a / a³` (two faces of lever a/2 per axis), its radius the circumscribed one.
+    fn cube_lattice(n: usize, a: f64, f: f64) -> State {
+        let l = n as f64 * a;
+        let idx = |x: usize, y: usize, z: usize| ((x * n + y) * n + z) as u64 + 1;
+        let s_aa = f / (a * a);
+        let mut p = ParticleRows::default();
+        let mut c = ContactRows::default();
+        for x in 0..n {
+            for y in 0..n {
+                for z in 0..n {
+                    let centre = [x, y, z].map(|i| (i as f64 + 0.5) * a);
+                    push_at_rest(&mut p, idx(x, y, z), 0.5 * 3f64.sqrt() * a, centre, s_aa);
+                    p.orientation.push([1.0, 0.0, 0.0, 0.0]);
+                    p.shape.push(0);
+                    for ax in 0..3 {
+                        let mut d = [x, y, z];
+                        d[ax] = (d[ax] + 1) % n;
+                        let mut nrm = [0.0; 3];
+                        nrm[ax] = 1.0;
+                        let (u, v) = ((ax + 1) % 3, (ax + 2) % 3);
+                        for corner in 0..4 {
+                            let mut pt = centre;
+                            pt[ax] += 0.5 * a;
+                            pt[u] += if corner & 1 == 0 { -0.5 * a } else { 0.5 * a };
+                            pt[v] += if corner & 2 == 0 { -0.5 * a } else { 0.5 * a };
+                            c.i.push(idx(x, y, z));
+                            c.j.push(idx(d[0], d[1], d[2]));
+                            c.point.push(pt);
+                            c.normal.push(nrm);
+                            c.fnormal.push(0.25 * f);
+                            c.ft.push([0.0; 3]);
+                            c.gap.push(0.0);
+                            c.history.push([0.0; 3]);
+                            c.touch.push(3);
+                        }
+                    }
+                }
+            }
+        }
+        // the cube of circumscribed radius 1 (side 2/√3)
+        let h = 1.0 / 3f64.sqrt();
+        let vertices: Vec<[f64; 3]> = (0..8)
+            .map(|k| [0, 1, 2].map(|b| if k >> b & 1 == 0 { -h } else { h }))
+            .collect();
+        let faces = vec![
+            vec![0, 2, 3, 1],
+            vec![4, 5, 7, 6],
+            vec![0, 1, 5, 4],
+            vec![2, 6, 7, 3],
+            vec![0, 4, 6, 2],
+            vec![1, 3, 7, 5],
+        ];
+        let shapes = crate::io::h5::ShapeTable {
+            vertices: vec![vertices],
+            faces: vec![faces],
+        };
+        periodic_state("cd", 1.0, l, p, c, Some(shapes))
+    }
+
+    #[test]
+    fn the_particle_sum_of_polyhedra_weighs_each_stress_by_its_shape_s_volume() {
+        let (n, a, f) = (3, 1e-3, 2f64.powi(-9));
+        let st = cube_lattice(n, a, f);
+        assert!(
+            (st.shapes.as_ref().unwrap().volume(0) - (2.0 / 3f64.sqrt()).powi(3)).abs() < 1e-12
+        );
+        let an = analyze(Sample::from_state(st, std::path::Path::new("cubes.h5"), "C").unwrap());
+        let s = &an.summary;
+        // the stresses recomputed from the points are the ones in the file
+        assert!(
+            s.stress.file_vs_contacts < 1e-12,
+            "{}",
+            s.stress.file_vs_contacts
+        );
+        // Σ V_i σ_i / V is the Love–Weber stress (1/V) Σ f l = f a / a³ per axis, with V_i
+        // the cube's volume a³ (its circumscribed sphere's would give 2.7 times as much)
+        let love = f / (a * a);
+        for ax in 0..3 {
+            let got = s.stress.particle_sum[4 * ax];
+            assert!(
+                (got - love).abs() < 1e-9 * love,
+                "axis {ax}: {got:e} against {love:e}"
+            );
+        }
+        assert_eq!(s.forces.touch, Some([0, 0, 3 * n * n * n]));
     }
 
     #[test]
