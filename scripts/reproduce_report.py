@@ -31,8 +31,8 @@ what = {
 }
 
 paper_n = {s: ("20,000" if method[s] == "CD" else "8,000") for s in samples}
-# why an input does not exist yet
-unlanded = {"s3": "polyhedra have not landed"}
+# why an input does not exist yet (none left: every sample has its input)
+unlanded = {}
 
 
 def load(name):
@@ -207,6 +207,14 @@ if data.get("s1") and data.get("s2"):
     row("3", "anisotropy grows S1→S2 (a_c, a_n)", "stronger in S2",
         f"a_c {a1['a_c']:.3f} → {a2['a_c']:.3f}, a_n {a1['a_n']:.3f} → {a2['a_n']:.3f}",
         a2["a_c"] > a1["a_c"] and a2["a_n"] > a1["a_n"], "both larger in S2")
+if data.get("s3") and data["s3"]["forces"]["beta"]:
+    f3 = data["s3"]["forces"]
+    b = f3["beta"]["rate"]
+    row("4", "S3: β", "≈ 0.97", f"{b:.2f}", abs(b - 0.97) <= 0.15, "± 0.15")
+    wp = f3["weak_power"]
+    if wp:
+        row("4", "S3: weak forces, a decreasing power law", "decreasing",
+            f"a = {wp['exponent']:.3f} ± {wp['error']:.3f}", wp["decreasing"], "a > 0")
 if data.get("s6"):
     c = data["s6"]["coordination"]
     row("S6", "bond coordination z", "≈ 6.1", f"{c['z']:.2f}", abs(c["z"] - 6.1) <= 0.6, "± 10%")
@@ -335,15 +343,28 @@ else:
       "anisotropies (a_c, a_n, a_t) and the mean force by direction for any file.\n")
 w("## Fig. 4: S3 (polyhedra), log-linear and log-log\n")
 w("Paper: exponential tail with β ≈ 0.97; a decreasing power law for weak forces.\n")
-w(missing("s3") + "the weak-force power-law fit is reported for every file; for the sphere "
-  "samples:\n")
-w("| sample | weak forces P ∝ (fn/<fn>)^(−a) on [0.01, 1] |\n|---|---|")
-for s in ["s1", "s2", "s4", "s5", "s6", "s7"]:
+w(missing("s3") + "The weak-force power-law fit is reported for every file (S3's forces are "
+  "those of its pairs, the sums over each pair's contact points):\n")
+w("| sample | β (fn ≥ <fn>) | weak forces P ∝ (fn/<fn>)^(−a) on [0.01, 1] | below the mean | "
+  "pairs by kind: vertex, edge, face |\n|---|---|---|---|---|")
+for s in ["s3", "s1", "s2", "s4", "s5", "s6", "s7"]:
     if s in data and data[s] and data[s]["forces"]["weak_power"]:
-        p = data[s]["forces"]["weak_power"]
-        w(f"| {s.upper()} | a = {p['exponent']:.3f} ± {p['error']:.3f} "
-          f"({'decreasing' if p['decreasing'] else 'not decreasing'}) |")
+        f = data[s]["forces"]
+        p = f["weak_power"]
+        kinds = "–"
+        if f.get("touch"):
+            t = f["touch"]
+            kinds = ", ".join(f"{100 * k / max(sum(t), 1):.1f}%" for k in t)
+        w(f"| {s.upper()} | {fit(f['beta'])} | a = {p['exponent']:.3f} ± {p['error']:.3f} "
+          f"({'decreasing' if p['decreasing'] else 'not decreasing'}) | "
+          f"{100 * f['below_mean_fraction']:.1f}% | {kinds} |")
 w("")
+for s in ["s1-s3", "s3"]:
+    p = fig(s, "force_pdf_log", "fig4_force_pdf_log") if load(s) else None
+    q = fig(s, "force_pdf_loglog", "fig4_force_pdf_loglog") if load(s) else None
+    if p:
+        w(f"![S3, pdf of fn/<fn>, log-linear]({p}) ![log-log]({q})\n")
+        break
 # S6 / S7
 w("## Fig. 5: S6 and S7, force networks\n")
 w("Paper: maps of tensile (green) and compressive (red) forces in a slice about three "

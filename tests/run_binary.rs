@@ -108,6 +108,40 @@ fn version_and_help() {
     }
 }
 
+/// Every shipped input, the paper-size samples and their quick variants, passes `granmpi
+/// check` (exit 0), and each paper-size sample has a quick variant of the same method.
+#[test]
+fn every_shipped_input_passes_check_and_each_sample_has_a_quick_variant() {
+    let list = |dir: &str| -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(root().join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "in"))
+            .collect();
+        v.sort();
+        v
+    };
+    let (full, quick) = (list("inputs"), list("inputs/quick"));
+    assert!(full.len() >= 7, "{full:?}");
+    for f in full.iter().chain(&quick) {
+        let o = Command::new(bin()).arg("check").arg(f).output().unwrap();
+        assert!(o.status.success(), "{}: {}", f.display(), stderr(&o));
+    }
+    let method = |p: &Path| {
+        let text = std::fs::read_to_string(p).unwrap();
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("method"))
+            .map(str::to_string);
+        line.unwrap_or_else(|| panic!("{}: no method", p.display()))
+    };
+    for f in &full {
+        let twin = root().join("inputs/quick").join(f.file_name().unwrap());
+        assert!(twin.is_file(), "{} has no quick variant", f.display());
+        assert_eq!(method(f), method(&twin), "{}", f.display());
+    }
+}
+
 /// Runs a scene that must fail at run time: exit 3, the last good state kept, no final
 /// state. Returns stderr and the output directory.
 fn fails_keeping_the_last_good_state(dir: &Path, input: &Path) -> (String, PathBuf) {
