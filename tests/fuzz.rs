@@ -19,8 +19,8 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 mod common;
 
-use common::no_file_locks;
-use std::path::{Path, PathBuf};
+use common::{no_file_locks, root};
+use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -36,10 +36,6 @@ use proptest::test_runner::{Config, RngSeed, TestCaseError, TestRunner};
 use toml_edit::{Array, DocumentMut, InlineTable, Item, Table, Value};
 
 const BIN: &str = env!("CARGO_BIN_EXE_granmpi");
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn seed() -> u64 {
     std::env::var("GRANMPI_FUZZ_SEED")
@@ -672,13 +668,7 @@ fn duplicate_table(text: &str, n: usize) -> String {
 fn base_inputs() -> Vec<(String, String)> {
     let mut v = Vec::new();
     for dir in ["inputs/quick", "tests/bad_inputs"] {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(root().join(dir))
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.extension().is_some_and(|e| e == "in"))
-            .collect();
-        files.sort();
-        for f in files {
+        for f in common::input_files(dir) {
             v.push((
                 f.file_name().unwrap().to_string_lossy().to_string(),
                 std::fs::read_to_string(&f).unwrap(),
@@ -766,13 +756,7 @@ fn good_csv() -> String {
 
 /// The number of valid inputs at the head of [`base_inputs`]: those of `inputs/quick/`.
 fn quick_inputs() -> usize {
-    std::fs::read_dir(root().join("inputs/quick"))
-        .unwrap()
-        .filter(|e| {
-            e.as_ref()
-                .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "in"))
-        })
-        .count()
+    common::input_files("inputs/quick").len()
 }
 
 /// Half the time a valid input (those of `inputs/quick/`, first in `bases`), so that the

@@ -9,7 +9,7 @@ use std::time::Duration;
 use granmpi::io::h5::{self, partial_name};
 
 mod common;
-use common::{bin, mpirun_command, root, run_with_timeout, scene, stderr, stdout};
+use common::{bin, input_files, mpirun_command, root, run_with_timeout, scene, stderr, stdout};
 
 #[test]
 fn quick_s5_runs_under_mpirun_and_writes_a_complete_hdf5_file() {
@@ -112,16 +112,7 @@ fn version_and_help() {
 /// check` (exit 0), and each paper-size sample has a quick variant of the same method.
 #[test]
 fn every_shipped_input_passes_check_and_each_sample_has_a_quick_variant() {
-    let list = |dir: &str| -> Vec<PathBuf> {
-        let mut v: Vec<PathBuf> = std::fs::read_dir(root().join(dir))
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.extension().is_some_and(|e| e == "in"))
-            .collect();
-        v.sort();
-        v
-    };
-    let (full, quick) = (list("inputs"), list("inputs/quick"));
+    let (full, quick) = (input_files("inputs"), input_files("inputs/quick"));
     assert!(full.len() >= 7, "{full:?}");
     for f in full.iter().chain(&quick) {
         let o = Command::new(bin()).arg("check").arg(f).output().unwrap();

@@ -280,14 +280,10 @@ pub fn analyze(sample: Sample) -> Analysis {
     let volume = s.volume();
     let nu = s.meta.solid_fraction;
     let mut sum = [0.0f64; 9];
-    for (i, st) in s.stress.iter().enumerate() {
-        // each particle's volume share V_i / ν, the one its stress was divided by: a
-        // polyhedron's from its shape (its radius is the circumscribed one)
-        let vi = if s.polyhedra {
-            s.volume_of[i] / nu
-        } else {
-            std::f64::consts::PI * (2.0 * s.radius[i]).powi(3) / (6.0 * nu)
-        };
+    for (st, v) in s.stress.iter().zip(&s.volume_of) {
+        // each particle's volume share V_i / ν, the one its stress was divided by (a
+        // polyhedron's volume from its shape: its radius is the circumscribed one)
+        let vi = v / nu;
         for k in 0..9 {
             sum[k] += vi * st[k] / volume;
         }

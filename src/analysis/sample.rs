@@ -87,7 +87,8 @@ pub struct Sample {
     /// The kind of each force-carrying particle–particle contact, 1 vertex, 2 edge, 3 face
     /// (polyhedra; empty for spheres).
     pub touch: Vec<u8>,
-    /// Each particle's volume, m³ (polyhedra, from the shape table; empty for spheres).
+    /// Each particle's volume, m³ (a polyhedron's from the shape table, a sphere's from its
+    /// radius).
     pub volume_of: Vec<f64>,
     /// The contact rows as stored (for the particle-stress check).
     pub rows: ContactRows,
@@ -206,7 +207,11 @@ impl Sample {
                     .map(|(&k, r)| unit.get(k as usize).copied().unwrap_or(f64::NAN) * r.powi(3))
                     .collect()
             }
-            None => Vec::new(),
+            None => particles
+                .radius
+                .iter()
+                .map(|&r| crate::particles::stress::sphere_volume(r))
+                .collect(),
         };
         let mut s = Sample {
             label: label.to_string(),

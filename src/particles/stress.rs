@@ -80,10 +80,16 @@ pub fn scale_by(s: &mut [f64; 9], volume: f64, nu: f64) {
 
 /// Divides a stress sum by the sphere's volume share `V_i = π d³ / (6 ν)`.
 pub fn scale_by_volume(s: &mut [f64; 9], radius: f64, nu: f64) {
+    // (π d³ / (6ν) in one expression: the bits of every sphere stress written so far)
     let v = std::f64::consts::PI * (2.0 * radius).powi(3) / (6.0 * nu);
     for e in s.iter_mut() {
         *e /= v;
     }
+}
+
+/// The volume of a sphere of radius `radius`, `π d³ / 6`.
+pub fn sphere_volume(radius: f64) -> f64 {
+    std::f64::consts::PI * (2.0 * radius).powi(3) / 6.0
 }
 
 /// Pressure tr(σ)/3 of a stress.

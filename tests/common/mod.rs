@@ -139,6 +139,17 @@ pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).to_string()
 }
 
+/// The input files (`*.in`) of the repository's directory `dir`, sorted.
+pub fn input_files(dir: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join(dir))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "in"))
+        .collect();
+    v.sort();
+    v
+}
+
 /// Writes `text` to `dir/name`; returns the path.
 pub fn write_input(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
