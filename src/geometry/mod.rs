@@ -6,7 +6,8 @@
 //! - [`sphere_wall`]: a sphere and a box face (a rigid wall), one contact point along the
 //!   face's normal;
 //! - [`polyhedron`]: the convex shapes themselves (hull, mass properties, faces and edges);
-//! - [`poly_poly`]: two convex polyhedra, up to 4 points (separating axis, then clipping);
+//! - [`poly_poly`]: two convex polyhedra, up to 8 points, 4 on a face at rest (separating
+//!   axis, then clipping);
 //! - [`poly_wall`]: a convex polyhedron and a box face, a point per vertex near it (up to 4).
 //!
 //! The periodic image of a pair is the caller's (the neighbour lists carry its shift): a pair

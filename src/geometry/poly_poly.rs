@@ -255,8 +255,8 @@ const FACE_TOLERANCE: f64 = 1e-4;
 /// polyhedron b (`sb`, `pb`) whose centre is at `xa + d` (`d` its periodic image's offset),
 /// when they are closer than `alert` (m), `ra`, `rb` their circumscribed radii: the
 /// manifold of the best axis, and besides it those of the other axes whose separation is
-/// within `margin` of the best one's (m), at most `MAX_GUARDS` of them, the closest first,
-/// into `out` (the best first; empty: no contact).
+/// within `margin` of the best one's (m), the closest first, up to `MAX_GUARDS` of them that
+/// add a point, into `out` (the best first; empty: no contact).
 ///
 /// Why: a manifold constrains its own features. When the bodies move, the axis that is the
 /// best at the end of the step can be another one than at its start, and its features had
@@ -298,7 +298,9 @@ pub fn contact_guarded(
     let Some(best) = pair.axes(alert, margin.max(0.0), scratch) else {
         return;
     };
-    let Some(m) = pair.manifold(best, alert, scratch) else {
+    // a pair that moves keeps every corner of a face in contact (see `reduce`)
+    let moving = margin > 0.0;
+    let Some(m) = pair.manifold(best, alert, moving, scratch) else {
         return;
     };
     out.push(m);
@@ -334,8 +336,14 @@ pub fn contact_guarded(
     others.retain(|a| !a.same(&best));
     others.sort_by(|a, b| b.sep().total_cmp(&a.sep()));
     let near = DUPLICATE * pair.r;
-    for &axis in others.iter().take(MAX_GUARDS) {
-        let Some(mut m) = pair.manifold(axis, alert, scratch) else {
+    // the closest axes that add a point: one whose points are all there already (the other
+    // body's face under the best face, a face's own edge pairs) takes no place
+    let mut guards = 0;
+    for &axis in &others {
+        if guards == MAX_GUARDS {
+            break;
+        }
+        let Some(mut m) = pair.manifold(axis, alert, true, scratch) else {
             continue;
         };
         // a point where one already is, along its normal (two faces face to face: the
@@ -356,6 +364,7 @@ pub fn contact_guarded(
         if len > 0 {
             m.touch = out[0].touch;
             out.push(m);
+            guards += 1;
         }
     }
     scratch.guards = others;
@@ -571,8 +580,15 @@ impl Pair<'_> {
         })
     }
 
-    /// The contact points of `axis` (None: none within `alert`).
-    fn manifold(&self, axis: Axis, alert: f64, scratch: &mut Scratch) -> Option<Manifold> {
+    /// The contact points of `axis` (None: none within `alert`); `all_flat`: every corner of
+    /// a face in contact, not 4 of them (see [`reduce`]).
+    fn manifold(
+        &self,
+        axis: Axis,
+        alert: f64,
+        all_flat: bool,
+        scratch: &mut Scratch,
+    ) -> Option<Manifold> {
         let (sa, pa, sb, pb, d, xa, r) =
             (self.sa, self.pa, self.sb, self.pb, self.d, self.xa, self.r);
         let mut m = Manifold {
@@ -764,7 +780,7 @@ impl Pair<'_> {
         if nk == 0 {
             return None;
         }
-        let (pick, flat) = reduce(&kept[..nk], &n, FLAT * r);
+        let (pick, flat) = reduce(&kept[..nk], &n, FLAT * r, all_flat);
         let normal = if b_ref { -n } else { n };
         for (slot, &i) in pick.iter().enumerate() {
             let (x, s, feature) = kept[i];
@@ -827,13 +843,26 @@ pub(crate) const FLAT: f64 = 1e-3;
 /// the face in contact (within `flat` of the deepest gap). Those are reduced to 4 that span
 /// their area, in the plane of normal `n`: the deepest, the furthest from it, the one making
 /// the largest triangle with those two, and the one beyond the first two's line making the
-/// largest quadrilateral (more points on one face constrain nothing more). The points
-/// further up are all kept, deepest first, up to [`MAX_POINTS`] in all: each may close
-/// within the step (a turning body), and a dropped one would pass through unseen.
-pub(crate) fn reduce(p: &[(V3, f64, u32)], n: &V3, flat: f64) -> (Vec<usize>, usize) {
+/// largest quadrilateral (more points on one face constrain nothing more at rest). With
+/// `all_flat` (a pair that moves), the other corners follow them, up to [`MAX_POINTS`]: a
+/// corner outside the 4's quadrilateral dips by the turn times its distance from it, which
+/// the 4 points' first-order gaps do not see (measured on faces face to face turned by
+/// 2e-3 rad: overlaps of up to 1.5e-4 r unforeseen with 4, 2e-5 r with every corner). The
+/// points further up are all kept, deepest first, up to [`MAX_POINTS`] in all: each may
+/// close within the step (a turning body), and a dropped one would pass through unseen.
+pub(crate) fn reduce(
+    p: &[(V3, f64, u32)],
+    n: &V3,
+    flat: f64,
+    all_flat: bool,
+) -> (Vec<usize>, usize) {
     let deepest = p.iter().map(|q| q.1).fold(f64::INFINITY, f64::min);
     let on: Vec<usize> = (0..p.len()).filter(|&i| p[i].1 <= deepest + flat).collect();
     let mut pick = span4(p, &on, n);
+    if all_flat {
+        let rest: Vec<usize> = on.iter().copied().filter(|i| !pick.contains(i)).collect();
+        pick.extend(rest.into_iter().take(MAX_POINTS - pick.len()));
+    }
     let nflat = pick.len();
     let mut up: Vec<usize> = (0..p.len()).filter(|i| !on.contains(i)).collect();
     up.sort_by(|&a, &b| p[a].1.total_cmp(&p[b].1).then(a.cmp(&b)));
@@ -980,7 +1009,7 @@ fn closest_on_segments(p0: V3, p1: V3, q0: V3, q1: V3) -> (V3, V3) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::FRAC_PI_4;
+    use std::f64::consts::{FRAC_PI_4, PI};
 
     fn placed(s: &Shape, r: f64, q: Quat) -> Placed {
         Placed::new(s, r, &q)
@@ -1345,7 +1374,44 @@ mod tests {
         assert!(share < 0.5, "{share} of the edges left by the cut");
     }
 
-    /// 1,500 random pairs near touch (from `seed`), then b turned by `turn` rad and moved by
+    /// A pair of `shapes` at random near touch, `(i, j, qa, qb, d)`: b's centre at `d`.
+    type PairAt = (usize, usize, Quat, Quat, V3);
+
+    /// Random pairs near touch, along a random direction, overlapping by up to 0.005.
+    fn along_a_direction(rng: &mut rand_pcg::Pcg64, shapes: &[Shape]) -> PairAt {
+        use rand::RngExt;
+        let (i, j, qa, qb, dir, hi) = near_touch(rng, shapes);
+        (i, j, qa, qb, dir * (hi - 0.005 * rng.random::<f64>()))
+    }
+
+    /// Random pairs face to face: a face of b on a face of a, their planes within 0.005 of
+    /// each other (overlapping), b spun at random about the common normal, the faces'
+    /// centroids on one normal. The two faces, their sides' edge pairs and the other body's
+    /// face are near-ties of the same contact.
+    fn face_to_face(rng: &mut rand_pcg::Pcg64, shapes: &[Shape]) -> PairAt {
+        use rand::RngExt;
+        let n = shapes.len();
+        let (i, j) = (rng.random_range(0..n), rng.random_range(0..n));
+        let (sa, sb) = (&shapes[i], &shapes[j]);
+        let (fa, fb) = (
+            rng.random_range(0..sa.normals.len()),
+            rng.random_range(0..sb.normals.len()),
+        );
+        let centroid = |s: &Shape, f: usize| -> V3 {
+            let vs = &s.face_vertices[s.face_start[f] as usize..s.face_start[f + 1] as usize];
+            vs.iter().map(|&v| s.vertices[v as usize]).sum::<V3>() / vs.len() as f64
+        };
+        let qa = Quat::from_scaled_axis(centred(rng).normalize() * 3.0 * rng.random::<f64>());
+        let na = qa * sa.normals[fa];
+        let turn_b = Quat::rotation_between(&sb.normals[fb], &(-na))
+            .unwrap_or_else(|| Quat::from_scaled_axis(na.cross(&V3::x()).normalize() * PI));
+        let spin = Quat::from_scaled_axis(na * (2.0 * PI * rng.random::<f64>()));
+        let qb = spin * turn_b;
+        let d = qa * centroid(sa, fa) - qb * centroid(sb, fb) - na * 0.005 * rng.random::<f64>();
+        (i, j, qa, qb, d)
+    }
+
+    /// 1,500 pairs from `pairs` (from `seed`), then b turned by `turn` rad and moved by
     /// `shift` (radius 1): how many pairs were counted (with `faces_only`, those whose best
     /// axis is a face), and for the best axis alone and with the guards of twice the motion,
     /// how many overlaps after the motion (parry's) are deeper than every point's first-order
@@ -1353,12 +1419,13 @@ mod tests {
     /// tolerance, and the deepest of them.
     fn unforeseen_overlaps(
         seed: u64,
+        pairs: fn(&mut rand_pcg::Pcg64, &[Shape]) -> PairAt,
         turn: f64,
         shift: f64,
         alert: f64,
         faces_only: bool,
     ) -> (usize, [usize; 2], [f64; 2]) {
-        use rand::{RngExt, SeedableRng};
+        use rand::SeedableRng;
         let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
         let shapes = six_shapes();
         let margin = 2.0 * (turn + shift);
@@ -1367,8 +1434,7 @@ mod tests {
         let mut scratch = Scratch::default();
         let mut out = Vec::new();
         for _ in 0..1500 {
-            let (i, j, qa, qb, dir, hi) = near_touch(&mut rng, &shapes);
-            let d = dir * (hi - 0.005 * rng.random::<f64>());
+            let (i, j, qa, qb, d) = pairs(&mut rng, &shapes);
             let (w, t) = (
                 centred(&mut rng).normalize() * turn,
                 centred(&mut rng).normalize() * shift,
@@ -1421,7 +1487,8 @@ mod tests {
         // tolerance is unforeseen; the guarded axes (twice the motion) foresee most of what
         // the best axis alone does not
         let (turn, shift) = (0.02, 0.005);
-        let (_, unforeseen, deeper) = unforeseen_overlaps(11, turn, shift, 0.2, false);
+        let (_, unforeseen, deeper) =
+            unforeseen_overlaps(11, along_a_direction, turn, shift, 0.2, false);
         eprintln!(
             "unforeseen overlaps: best axis {} (deepest {:.2e}), guarded {} (deepest {:.2e})",
             unforeseen[0], deeper[0], unforeseen[1], deeper[1]
@@ -1462,7 +1529,8 @@ mod tests {
         // of 2e-4 s at r = 5e-4 m): a vertex of b beyond a side of the reference face can
         // go round to the neighbouring face, and the clipped points of the reference face
         // do not foresee it; the guards of the face axes within twice the motion do
-        let (faces, unforeseen, deeper) = unforeseen_overlaps(12, 0.02, 0.04, 0.4, true);
+        let (faces, unforeseen, deeper) =
+            unforeseen_overlaps(12, along_a_direction, 0.02, 0.04, 0.4, true);
         eprintln!(
             "{faces} face pairs; unforeseen overlaps: the face alone {} (deepest {:.2e}), guarded {} (deepest {:.2e})",
             unforeseen[0], deeper[0], unforeseen[1], deeper[1]
@@ -1473,6 +1541,31 @@ mod tests {
             "the test makes overlaps the face alone misses: {unforeseen:?}"
         );
         assert_eq!(unforeseen[1], 0, "{unforeseen:?}");
+    }
+
+    #[test]
+    fn faces_face_to_face_sliding_and_turning_are_guarded() {
+        // quick S3's seed 3 near jamming (docs/accuracy.md): two faces face to face, turning
+        // 2e-3 rad and sliding 5e-3 r a step. With 4 of a face's corners, a dropped corner
+        // dips by the turn times its distance from them, unseen: a first-order miss. The
+        // guards of a moving pair keep every corner, and the near-ties of the same contact
+        // (the other body's face, the edge pairs of the faces' sides), whose points the best
+        // face has, take no guard's place. What is left is second order: a point sliding on
+        // a turning face, within twice the rotation check's estimate φ s + φ² l / 2 for a
+        // lever l of 1 sliding s = shift + turn
+        let (turn, shift) = (0.002, 0.005);
+        let (pairs, unforeseen, deeper) =
+            unforeseen_overlaps(13, face_to_face, turn, shift, 0.05, false);
+        eprintln!(
+            "{pairs} face-to-face pairs; unforeseen overlaps: the best axis alone {} (deepest {:.2e}), guarded {} (deepest {:.2e})",
+            unforeseen[0], deeper[0], unforeseen[1], deeper[1]
+        );
+        let second = 2.0 * (turn * (turn + shift) + 0.5 * turn * turn);
+        assert!(
+            deeper[0] > 10.0 * second,
+            "the test makes first-order overlaps the 4 points miss: {deeper:?}"
+        );
+        assert!(deeper[1] < second, "{deeper:?} against {second:e}");
     }
 
     #[test]

@@ -65,7 +65,7 @@ pub fn contact(
     if nk == 0 {
         return None;
     }
-    let (pick, flat) = super::poly_poly::reduce(&kept[..nk], &n, super::poly_poly::FLAT * r);
+    let (pick, flat) = super::poly_poly::reduce(&kept[..nk], &n, super::poly_poly::FLAT * r, false);
     let mut m = Manifold {
         points: [ContactPoint {
             point: V3::zeros(),
