@@ -343,7 +343,7 @@ pub fn contact_guarded(
         if guards == MAX_GUARDS {
             break;
         }
-        let Some(mut m) = pair.manifold(axis, alert, true, scratch) else {
+        let Some(mut m) = pair.manifold(axis, alert, moving, scratch) else {
             continue;
         };
         // a point where one already is, along its normal (two faces face to face: the
@@ -860,8 +860,14 @@ pub(crate) fn reduce(
     let on: Vec<usize> = (0..p.len()).filter(|&i| p[i].1 <= deepest + flat).collect();
     let mut pick = span4(p, &on, n);
     if all_flat {
-        let rest: Vec<usize> = on.iter().copied().filter(|i| !pick.contains(i)).collect();
-        pick.extend(rest.into_iter().take(MAX_POINTS - pick.len()));
+        for &i in &on {
+            if pick.len() == MAX_POINTS {
+                break;
+            }
+            if !pick.contains(&i) {
+                pick.push(i);
+            }
+        }
     }
     let nflat = pick.len();
     let mut up: Vec<usize> = (0..p.len()).filter(|i| !on.contains(i)).collect();
